@@ -1,0 +1,199 @@
+"""The controllers of a robot in contact with its environment (feet on the ground, a braced hand).
+
+``ideal`` becomes the contact-consistent ideal mapping (:func:`wbc.contact_mappings.contact_ideal_torques`)
+and ``qp`` the QP with contact forces, friction cones and centre-of-pressure limits
+(:class:`wbc.contact_qp.ContactQPController`); both add the holding torques Γ_h that keep the robot
+still against gravity under its contacts, so the force they are asked for is the force beyond
+holding. ``generalized_transpose`` is not defined with contacts: the generalized Jacobian (Eq. 4–6)
+eliminates the passive velocities through conservation of momentum, and contacts exchange momentum
+with the environment — asking for it raises :class:`~wbc.exceptions.UndefinedMappingError`.
+
+The null-space torque is a posture spring and damper weighted by the actuated inertia M,
+Γ₀ = −M (k_s (q_a − q_a⁰) + d v_a) (k_s in 1/s², d in 1/s): every joint returns to its initial
+posture with the same natural frequency √k_s whatever its inertia. It acts in the null space of the
+task force (Eq. 24–25), so it never changes the force produced.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .contacts import Contact, as_contacts, split_forces
+from .controllers import Command, Controller
+from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
+from .robot import Robot
+from .task import Task
+from .terms import TaskTerms
+
+FALLBACK_DAMPING = 1e-3
+"""Relative damping of the contact-consistent ideal mapping at rank-deficient states."""
+
+CONTACT_CONTROLLERS = ("ideal", "qp")
+"""Controllers defined for a robot with contacts."""
+
+
+@dataclass
+class ContactCommand(Command):
+    """A :class:`~wbc.controllers.Command` with the contact forces its torques cause.
+
+    Attributes:
+        contact_forces: stacked contact force λ (force/moment of the environment on the robot in
+            each contact frame, N and N·m) that the applied torques cause.
+        cone_violation: how far λ is outside the linearised friction cones / CoP limits, N (0
+            inside; the largest over the contacts).
+        holding_residual: acceleration the contacts and actuators cannot cancel (A-norm); 0 when
+            the robot can be held.
+    """
+
+    contact_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cone_violation: float = 0.0
+    holding_residual: float = 0.0
+
+
+class _SharedContactTerms:
+    """The contact terms of the last state, shared by every controller of one run."""
+
+    def __init__(self, robot: Robot, task: Task, contacts: tuple[Contact, ...]):
+        self.robot, self.task, self.contacts = robot, task, contacts
+        self._last: tuple[TaskTerms, object] | None = None
+
+    def __call__(self, terms: TaskTerms):
+        last = self._last
+        if last is not None and last[0] is terms:
+            return last[1]
+        from .contact_terms import compute_contact_terms
+
+        ct = compute_contact_terms(self.robot, terms.q, self.task, self.contacts, terms.v, terms=terms)
+        self._last = (terms, ct)
+        return ct
+
+
+class ContactController(Controller):
+    """Base of the contact-aware controllers: shared contact terms, posture, contact forces."""
+
+    def __init__(self, robot: Robot, task: Task, contacts, null_damping: float = 0.0, *,
+                 null_stiffness: float = 0.0, posture: np.ndarray | None = None,
+                 shared: _SharedContactTerms | None = None):
+        super().__init__(robot, task, null_damping)
+        self.contacts = as_contacts(contacts)
+        if not self.contacts:
+            raise InvalidInputError("a contact controller needs at least one contact")
+        self.null_stiffness = float(null_stiffness)
+        if not np.isfinite(self.null_stiffness) or self.null_stiffness < 0:
+            raise InvalidInputError(f"null_stiffness must be >= 0 (1/s²), got {null_stiffness!r}")
+        self.posture = None if posture is None else robot.check_configuration(posture)
+        if self.null_stiffness > 0 and self.posture is None:
+            raise InvalidInputError("null_stiffness > 0 needs the posture (configuration) to return to")
+        self.shared = shared or _SharedContactTerms(robot, task, self.contacts)
+
+    def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
+        """Γ₀ = −M (k_s (q_a − q_a⁰) + d v_a), None when both gains are zero."""
+        if self.null_damping == 0.0 and self.null_stiffness == 0.0:
+            return None
+        a = self.robot.actuated_dofs
+        rate = self.null_damping * v[a]
+        if self.null_stiffness > 0.0:
+            rate = rate + self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)[a]
+        return -(terms.actuated_inertia @ rate)
+
+    def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> ContactCommand:
+        ct = self.shared(terms)
+        start = time.perf_counter()
+        tau, extra = self._contact_torques(ct, terms, v, force_desired)
+        elapsed = time.perf_counter() - start
+        applied = np.minimum(np.maximum(tau, self.lower), self.upper)
+        hit = np.flatnonzero((tau >= self._upper_hit) | (tau <= self._lower_hit))
+        lam = ct.contact_forces(applied)
+        force = ct.produced_force(applied - ct.holding_torques)
+        violation = max((c.violation(f) for c, f in zip(self.contacts, split_forces(self.contacts, lam),
+                                                         strict=True)), default=0.0)
+        return ContactCommand(self.name, tau, applied, force, hit, solve_time=elapsed,
+                              contact_forces=lam, cone_violation=violation,
+                              holding_residual=float(ct.holding_residual), **extra)
+
+    def _contact_torques(self, ct, terms: TaskTerms, v: np.ndarray, force: np.ndarray
+                         ) -> tuple[np.ndarray, dict]:
+        raise NotImplementedError
+
+
+class ContactIdealController(ContactController):
+    """Γ_a = Γ_h + (Jᵏ_c)ᵀ F + (Nᵏ_c)ᵀ Γ₀: the contact-consistent ideal mapping, damped (and
+    flagged) at rank-deficient states. It ignores torque limits and friction cones (the actuators
+    saturate; the recorded cone violation shows what a real contact would have done)."""
+
+    name = "ideal"
+
+    def _contact_torques(self, ct, terms, v, force):
+        from .contact_mappings import contact_ideal_torques
+
+        tau0 = self.tau0(terms, v)
+        try:
+            tau = contact_ideal_torques(self.robot, terms.q, self.task, self.contacts, force, tau0,
+                                        v=v, terms=ct)
+            return tau, {}
+        except RankDeficientError as exc:
+            tau = contact_ideal_torques(self.robot, terms.q, self.task, self.contacts, force, tau0,
+                                        v=v, damping=FALLBACK_DAMPING, terms=ct)
+            return tau, {"damped": True, "status": f"damped: rank {exc.rank} < {exc.required}"}
+
+
+class ContactQPControllerAdapter(ContactController):
+    """The QP with contact forces (:class:`wbc.contact_qp.ContactQPController`): torque limits,
+    unilateral normal forces, friction pyramids and CoP limits hold."""
+
+    name = "qp"
+
+    def __init__(self, robot: Robot, task: Task, contacts, null_damping: float = 0.0, **kwargs):
+        super().__init__(robot, task, contacts, null_damping, **kwargs)
+        from .contact_qp import ContactQPController
+
+        self.qp = ContactQPController(robot, task, self.contacts, torque_limits=(self.lower, self.upper))
+
+    def _contact_torques(self, ct, terms, v, force):
+        sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=ct)
+        extra = {"status": str(sol.status), "iterations": int(sol.iterations),
+                 "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False))}
+        return np.asarray(sol.tau, dtype=float), extra
+
+
+CONTACT_CONTROLLER_CLASSES = {"ideal": ContactIdealController, "qp": ContactQPControllerAdapter}
+
+
+def generalized_transpose_with_contacts_error(contacts) -> UndefinedMappingError:
+    """The error raised when the generalized-Jacobian baseline is asked for with contacts."""
+    frames = [c.frame for c in as_contacts(contacts)]
+    return UndefinedMappingError(
+        "controller 'generalized_transpose' is not defined for a robot in contact (contacts at "
+        f"{frames}): the generalized Jacobian (Eq. 4-6) assumes the momentum of the free-floating "
+        "system is conserved, and contacts exchange momentum with the environment. Use 'ideal' "
+        "(contact-consistent) or 'qp'."
+    )
+
+
+def make_contact_controllers(names, robot: Robot, task: Task, contacts, *, null_damping: float = 0.0,
+                             null_stiffness: float = 0.0, posture: np.ndarray | None = None
+                             ) -> dict[str, ContactController]:
+    """Build the named contact-aware controllers, sharing one contact-terms cache.
+
+    Raises:
+        UndefinedMappingError: ``generalized_transpose`` was asked for.
+        InvalidInputError: an unknown controller name.
+    """
+    contacts = as_contacts(contacts)
+    shared = _SharedContactTerms(robot, task, contacts)
+    out: dict[str, ContactController] = {}
+    for name in names:
+        if name == "generalized_transpose":
+            raise generalized_transpose_with_contacts_error(contacts)
+        try:
+            cls = CONTACT_CONTROLLER_CLASSES[name]
+        except KeyError:
+            raise InvalidInputError(f"unknown controller {name!r}; valid with contacts: "
+                                    f"{', '.join(CONTACT_CONTROLLERS)}") from None
+        out[name] = cls(robot, task, contacts, null_damping, null_stiffness=null_stiffness,
+                        posture=posture, shared=shared)
+    return out
