@@ -38,13 +38,23 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .exceptions import ScenarioError, UnknownScenarioError
+from .contacts import KINDS as CONTACT_KINDS
+from .contacts import Contact, as_contacts
+from .exceptions import InvalidInputError, ScenarioError, UnknownScenarioError
 
 SCENARIOS_DIR: Path = Path(__file__).resolve().parent.parent / "scenarios"
 """Folder holding the shipped scenarios."""
 
 CONTROLLERS = ("generalized_transpose", "ideal", "qp")
 """Controller names, used everywhere: code, CLI, recordings."""
+
+CONTACT_CONTROLLERS = ("ideal", "qp")
+"""Controllers of a scenario with contacts (the default there): the generalized Jacobian is not
+defined when the environment holds the robot."""
+
+DEFAULT_BAUMGARTE = (2500.0, 100.0)
+"""Baumgarte gains (K_p in 1/s², K_d in 1/s) of the contact simulation: critically damped, 20 ms
+time constant (``[contact_settings] baumgarte_kp``, ``baumgarte_kd``)."""
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
 TARGET_TYPES = ("point", "circle", "force")
@@ -87,7 +97,14 @@ class Target:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A parsed, validated scenario (units: SI)."""
+    """A parsed, validated scenario (units: SI).
+
+    Contact fields: ``contacts`` (the ``[[contacts]]`` entries, :class:`wbc.contacts.Contact`),
+    ``ground`` (``[initial] ground``: shift the free-flyer base vertically so that the lowest
+    contact frame is at z = 0), ``baumgarte`` ((K_p 1/s², K_d 1/s) of the contact simulation's
+    drift stabilisation), ``null_stiffness`` (1/s², posture stiffness in the null space of the task
+    force; 0 = none).
+    """
 
     name: str
     robot: str
@@ -113,6 +130,10 @@ class Scenario:
     kp: float | tuple[float, ...] = 100.0
     kd: float | tuple[float, ...] = 20.0
     null_damping: float = 0.0
+    null_stiffness: float = 0.0
+    contacts: tuple[Contact, ...] = ()
+    ground: bool = False
+    baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE
     torque_limits: tuple[float, ...] | None = None
     torque_limit_scale: float = 1.0
     settle_tolerance: float = 0.01
@@ -163,11 +184,15 @@ def _task_dim(robot: str, axes) -> int:
 _TOP = {
     "name": str, "description": str, "robot": str, "free_flyer": bool, "passive": list,
     "gravity": bool, "dt": float, "duration": float, "integrator": str, "controllers": list,
-    "driver": str, "null_damping": float, "settle_tolerance": float,
+    "driver": str, "null_damping": float, "null_stiffness": float, "settle_tolerance": float,
     "initial": dict, "task": dict, "target": dict, "gains": dict, "limits": dict,
+    "contacts": list, "contact_settings": dict,
 }
 _INITIAL = {"joints": dict, "q": list, "v": list, "base_position": list,
-            "base_orientation_xyzw": list, "perturbation": float}
+            "base_orientation_xyzw": list, "perturbation": float, "ground": bool}
+_CONTACT = {"frame": str, "kind": str, "friction": float, "half_length": float, "half_width": float,
+            "min_normal_force": float, "friction_sides": int}
+_CONTACT_SETTINGS = {"baumgarte_kp": float, "baumgarte_kd": float}
 _TASK = {"frame": str, "axes": (str, list)}
 _TARGET = {"type": str, "position": list, "offset": list, "radius": float, "period": float,
            "normal": list, "force": list, "amplitude": list}
@@ -190,6 +215,32 @@ def _line_of(text: str, table: str, key: str) -> int | None:
         if table and inline.match(line):
             return n
     return None
+
+
+def contact_line(text: str, index: int, key: str | None = None) -> int | None:
+    """1-based line of ``key`` in the ``index``-th ``[[contacts]]`` table (of its header when
+    ``key`` is None or absent there; of the ``contacts = [...]`` line for an inline array)."""
+    header = re.compile(r"^\s*\[\[\s*contacts\s*\]\]")
+    other = re.compile(r"^\s*\[")
+    pattern = re.compile(rf"^\s*{re.escape(key)}\s*=") if key else None
+    seen, start = -1, None
+    for n, line in enumerate(text.splitlines(), start=1):
+        if header.match(line):
+            seen += 1
+            if seen == index:
+                start = n
+            elif seen > index:
+                break
+            continue
+        if other.match(line):
+            if start is not None:
+                break
+            continue
+        if start is not None and pattern is not None and pattern.match(line):
+            return n
+    if start is not None:
+        return start
+    return _line_of(text, "", "contacts")
 
 
 class _Checker:
@@ -284,6 +335,19 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         raise c.error("", "duration" if "duration" in data else "dt", problem)
     if "null_damping" in data:
         kw["null_damping"] = c.positive(data["null_damping"], "", "null_damping", allow_zero=True)
+    if "null_stiffness" in data:
+        kw["null_stiffness"] = c.positive(data["null_stiffness"], "", "null_stiffness", allow_zero=True)
+    if "contacts" in data:
+        kw["contacts"] = _parse_contacts(c, data["contacts"])
+    settings = c.table(data.get("contact_settings", {}), _CONTACT_SETTINGS, "contact_settings")
+    if settings:
+        if not kw.get("contacts"):
+            key = next(iter(settings))
+            raise c.error("contact_settings", key, "contact settings without any [[contacts]] entry")
+        kp = settings.get("baumgarte_kp", DEFAULT_BAUMGARTE[0])
+        kd = settings.get("baumgarte_kd", DEFAULT_BAUMGARTE[1])
+        kw["baumgarte"] = (c.positive(kp, "contact_settings", "baumgarte_kp", allow_zero=True),
+                           c.positive(kd, "contact_settings", "baumgarte_kd", allow_zero=True))
     if "settle_tolerance" in data:
         kw["settle_tolerance"] = c.positive(data["settle_tolerance"], "", "settle_tolerance")
     if "integrator" in data:
@@ -297,7 +361,14 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         if bad or not ctrls or len(set(ctrls)) != len(ctrls):
             raise c.error("", "controllers",
                           f"must be distinct names among {', '.join(CONTROLLERS)}, got {ctrls!r}")
+        if kw.get("contacts") and "generalized_transpose" in ctrls:
+            raise c.error("", "controllers",
+                          "generalized_transpose is not defined for a robot in contact with its "
+                          "environment (the generalized Jacobian assumes a free-floating system); "
+                          f"use {list(CONTACT_CONTROLLERS)}")
         kw["controllers"] = tuple(ctrls)
+    elif kw.get("contacts"):
+        kw["controllers"] = CONTACT_CONTROLLERS
     controllers = kw.get("controllers", CONTROLLERS)
     driver = kw.get("driver", "ideal" if "ideal" in controllers else controllers[0])
     if driver not in controllers:
@@ -329,6 +400,14 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         kw["base_orientation_xyzw"] = quat
     if "perturbation" in initial:
         kw["perturbation"] = c.positive(initial["perturbation"], "initial", "perturbation", allow_zero=True)
+    if initial.get("ground"):
+        if not kw.get("contacts"):
+            raise c.error("initial", "ground", "needs at least one [[contacts]] entry (the lowest "
+                          "contact frame is put at z = 0)")
+        if "q" in initial:
+            raise c.error("initial", "ground", "cannot be combined with [initial] q (give the base "
+                          "height in q instead)")
+        kw["ground"] = True
 
     task = c.table(data.get("task", {}), _TASK, "task")
     if "frame" in task:
@@ -404,6 +483,63 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     if "scale" in limits:
         kw["torque_limit_scale"] = c.positive(limits["scale"], "limits", "scale")
     return Scenario(**kw)
+
+
+def _parse_contacts(c: _Checker, entries: list) -> tuple[Contact, ...]:
+    """The ``[[contacts]]`` array of tables as Contact objects (line-numbered errors)."""
+    out = []
+    for i, entry in enumerate(entries):
+        table = f"contacts[{i}]"
+
+        def error(key: str | None, message: str, i=i, table=table) -> ScenarioError:
+            dotted = f"{table}.{key}" if key else table
+            return ScenarioError(f"{dotted}: {message}", path=c.path, key=dotted,
+                                 line=contact_line(c.text, i, key))
+
+        if not isinstance(entry, dict):
+            raise error(None, f"must be a table (write [[contacts]] entries), got "
+                        f"{type(entry).__name__} {entry!r}")
+        for key, value in entry.items():
+            if key not in _CONTACT:
+                raise error(key, f"unknown key; valid keys of [[contacts]]: {', '.join(sorted(_CONTACT))}")
+            want = _CONTACT[key]
+            ok = (isinstance(value, want) and not isinstance(value, bool)) or \
+                (want is float and isinstance(value, int) and not isinstance(value, bool))
+            if not ok:
+                name = {str: "string", float: "number", int: "integer"}[want]
+                raise error(key, f"must be a {name}, got {type(value).__name__} {value!r}")
+        if "frame" not in entry:
+            raise error(None, "missing required key 'frame' (the robot frame held by the environment)")
+        if not entry["frame"].strip():
+            raise error("frame", "must be a non-empty frame name")
+        kind = entry.get("kind", "surface")
+        if kind not in CONTACT_KINDS:
+            raise error("kind", f"must be one of {', '.join(CONTACT_KINDS)}, got {kind!r}")
+        values: dict[str, Any] = {"frame": entry["frame"], "kind": kind}
+        for key in ("friction", "half_length", "half_width", "min_normal_force"):
+            if key in entry:
+                value = float(entry[key])
+                zero_ok = key == "min_normal_force"
+                if not (value >= 0 if zero_ok else value > 0) or value == float("inf"):
+                    raise error(key, f"must be a finite number {'>= 0' if zero_ok else '> 0'} "
+                                f"({'N' if zero_ok else 'm' if 'half' in key else 'dimensionless'}), "
+                                f"got {entry[key]!r}")
+                values[key] = value
+        if "friction_sides" in entry:
+            if entry["friction_sides"] < 3:
+                raise error("friction_sides", f"must be an integer >= 3, got {entry['friction_sides']}")
+            values["friction_sides"] = entry["friction_sides"]
+        try:
+            out.append(Contact(**values))
+        except InvalidInputError as exc:
+            raise error(None, str(exc)) from None
+    try:
+        return as_contacts(out)
+    except InvalidInputError as exc:
+        frames = [x.frame for x in out]
+        dup = next(i for i, f in enumerate(frames) if f in frames[:i])
+        raise ScenarioError(f"contacts[{dup}].frame: {exc}", path=c.path, key=f"contacts[{dup}].frame",
+                            line=contact_line(c.text, dup, "frame")) from None
 
 
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
