@@ -193,3 +193,27 @@ def split_forces(contacts: Sequence[Contact], forces: np.ndarray) -> list[np.nda
         out.append(forces[col:col + c.dim])
         col += c.dim
     return out
+
+
+def cone_row_scale(contacts: Sequence[Contact]) -> np.ndarray:
+    """Per-row factor that puts every row of :func:`stacked_cone` in N: 1 for the normal-force and
+    friction rows, 1/half_width and 1/half_length for the centre-of-pressure rows (whose C λ − b
+    is a moment, N·m). Scaling rows does not change the set they admit."""
+    out = []
+    for c in contacts:
+        if c.kind == "grasp":
+            continue
+        out.extend([1.0] * (1 + c.friction_sides))
+        if c.kind == "surface":
+            out.extend([1.0 / c.half_width] * 2 + [1.0 / c.half_length] * 2)
+    return np.array(out, dtype=float)
+
+
+def cone_margin(contacts: Sequence[Contact], forces) -> float:
+    """min over the rows of (C λ − b) (rows in N, see :func:`cone_row_scale`) for the stacked force
+    λ: ≥ 0 inside every cone, its negative the worst violation; +inf when no contact has a cone."""
+    cmat, lower = stacked_cone(contacts)
+    if not cmat.shape[0]:
+        return float("inf")
+    lam = np.asarray(forces, dtype=float).reshape(cmat.shape[1])
+    return float(((cmat @ lam - lower) * cone_row_scale(contacts)).min())

@@ -1,0 +1,508 @@
+"""Contact-consistent dynamics terms: what the torques do while some frames are held rigidly.
+
+Dynamics with rigid contacts (:mod:`wbc.contacts` for the conventions)::
+
+    A q̈ + h = Sᵀ Γ + J_cᵀ λ                                                    (C1)
+    J_c q̈ + J̇_c v = 0                                                            (C2)
+
+J_c (n_c × nv) stacks the ``LOCAL`` frame Jacobians of the contacts (3 linear rows for a point
+contact, 6 rows otherwise), λ (n_c) the force/moment of the environment on the robot in the contact
+frames, and J̇_c v (``contact_drift``) the contact acceleration at q̈ = 0: Pinocchio's
+``getFrameAcceleration(LOCAL)`` (spatial) for 6-D contacts and ``getFrameClassicalAcceleration
+(LOCAL)`` for 3-D point contacts — the constraints ``pin.constraintDynamics`` enforces for
+``CONTACT_6D`` and ``CONTACT_3D`` (checked numerically: with v ≠ 0 the spatial acceleration of a
+point contact differs from the classical one and only the classical one matches Pinocchio).
+
+Eliminating q̈ from (C1) with (C2), for J_c of full row rank (else the contact forces are not unique:
+:class:`RedundantContactsError`), with Λ_c = (J_c A⁻¹ J_cᵀ)⁻¹::
+
+    λ(Γ) = λ₀ − K Γ,   K = Λ_c J_c A⁻¹ Sᵀ,   λ₀ = Λ_c (J_c A⁻¹ h − J̇_c v)          (C3)
+    q̈ = A_c⁻¹ (Sᵀ Γ − h) − A⁻¹ J_cᵀ Λ_c J̇_c v                                    (C4)
+    A_c⁻¹ = A⁻¹ − A⁻¹ J_cᵀ Λ_c J_c A⁻¹ = A⁻¹ N_cᵀ ⪰ 0                              (C5)
+
+A_c⁻¹ is the constrained inverse inertia (N_cᵀ = I − J_cᵀ Λ_c J_c A⁻¹). The task acceleration is
+ẍ = J q̈ + J̇ v, so the part due to the torques is J A_c⁻¹ Sᵀ Γ, and with the task inertia under
+contacts Λ_t the force the torques produce at the task frame is (Eq. 23 with A⁻¹ → A_c⁻¹)::
+
+    Λ_t = (J A_c⁻¹ Jᵀ)⁻¹,   F = X_c Γ,   X_c = Λ_t J A_c⁻¹ Sᵀ                      (C6)
+
+Without contacts A_c⁻¹ = A⁻¹ and X_c = X of the paper.
+
+Computation (no explicit inverse)
+---------------------------------
+With A = L Lᵀ, Ŝ = L⁻¹ Sᵀ, Ĵ = L⁻¹ Jᵀ, ĥ = L⁻¹ h and the full QR L⁻¹ J_cᵀ = [Q₁ Q_⊥] [R₁; 0]
+(R₁ n_c × n_c upper triangular, Q_⊥ an orthonormal basis of the complement of the range)::
+
+    A_c⁻¹ = L⁻ᵀ Q_⊥ Q_⊥ᵀ L⁻¹,   B = Q_⊥ᵀ Ŝ,   C = Q_⊥ᵀ Ĵ,   r = Q_⊥ᵀ ĥ               (C7)
+    Λ_c = R₁⁻¹ R₁⁻ᵀ,   K = R₁⁻¹ Q₁ᵀ Ŝ,   λ₀ = R₁⁻¹ (Q₁ᵀ ĥ − R₁⁻ᵀ J̇_c v)            (C8)
+    Lᵀ q̈ = Q_⊥ (B Γ − r) − Q₁ R₁⁻ᵀ J̇_c v                                          (C9)
+    Φ_c = S A_c⁻¹ Sᵀ = Bᵀ B,   Λ_t⁻¹ = Cᵀ C = R_Cᵀ R_C  (C = U_C R_C, thin QR),
+    X_c = Λ_t Cᵀ B = R_C⁻¹ U_Cᵀ B                                                   (C10)
+
+In the mass-normalised torque coordinates y = L_M⁻¹ Γ of :mod:`wbc.terms` (M = Φ⁻¹ = L_M L_Mᵀ the
+free-floating actuated inertia, ‖y‖² = Γᵀ Φ Γ): B̃ = B L_M and D_c = B̃ᵀ C (k × m), so that
+X_c = Λ_t D_cᵀ L_M⁻¹ and the task acceleration of Γ is D_cᵀ y. Without contacts D_c = D.
+
+Holding torques
+---------------
+The torques that cancel the acceleration the constrained dynamics gets from h (gravity, Coriolis):
+A_c⁻¹ (Sᵀ Γ − h) = 0 ⇔ N_cᵀ (Sᵀ Γ − h) = 0 ⇔ B Γ = r (C7; L⁻ᵀ is invertible and Q_⊥ has
+orthonormal columns). Among the solutions (they differ by internal-force torques, the null space of
+B: they change λ but not q̈) Γ_h has the least Γᵀ Φ Γ: y_h = B̃⁺ r, Γ_h = L_M y_h (minimum-norm
+least squares). When B̃ lacks full row rank (one point contact: the contacts and the actuators
+cannot hold the robot) Γ_h is the least-squares solution and ``holding_residual`` =
+‖B Γ_h − r‖ = ‖q̈‖_A (the A-metric norm of the acceleration left, √(q̈ᵀ A q̈), √kg·m/s²; at v = 0)
+is > 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from functools import cached_property
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg.lapack import dgeqrf, dorgqr
+
+from . import linalg
+from .contacts import Contact, as_contacts
+from .exceptions import InvalidInputError, RankDeficientError
+from .robot import Robot
+from .task import Task
+from .terms import DEFAULT_RCOND, TaskTerms, compute_terms
+
+CONTACT_RCOND = 1e-9
+"""Reciprocal condition number of L⁻¹ J_cᵀ (i.e. of R₁) below which the contacts count as redundant
+(Λ_c = R₁⁻¹ R₁⁻ᵀ would lose every significant digit in λ)."""
+
+HOLD_RCOND = 1e-10
+"""Relative singular-value threshold of the minimum-norm least-squares solve of the holding torques
+(directions of B̃ weaker than this are not held; they show in ``holding_residual``)."""
+
+
+class RedundantContactsError(RankDeficientError):
+    """J_c (the stacked contact Jacobians) is not of full row rank: the contacts are redundant.
+
+    The contact forces are then not unique (a statically indeterminate support, e.g. two 6-D
+    contacts on one rigid body, or a 6-D contact on a body that a single joint links to another
+    contact). Attributes as :class:`~wbc.exceptions.RankDeficientError` (``required`` = n_c).
+    """
+
+    def __init__(self, rank: int, required: int, condition_number: float, frames: Iterable[str]):
+        self.rank = rank
+        self.required = required
+        self.condition_number = condition_number
+        Exception.__init__(
+            self,
+            f"contacts are redundant: the stacked contact Jacobian J_c of {list(frames)} has rank "
+            f"{rank} < {required} rows (condition number {condition_number:.3g}), so the contact "
+            "forces are not unique; use fewer contacts, point contacts instead of surfaces, or "
+            "contacts on bodies that can move relative to each other"
+        )
+
+
+class TaskBlockedError(RankDeficientError):
+    """J A_c⁻¹ Jᵀ is singular: the contacts hold some task direction still (Λ_t does not exist)."""
+
+    def __init__(self, rank: int, required: int, condition_number: float):
+        self.rank = rank
+        self.required = required
+        self.condition_number = condition_number
+        Exception.__init__(
+            self,
+            f"J A_c⁻¹ Jᵀ has rank {rank} < task dimension {required} (condition number "
+            f"{condition_number:.3g}): the contacts hold some task direction still (the task "
+            "frame is on a held body, or only moves with it), so no torque can accelerate it and "
+            "the task inertia under contacts does not exist; choose a task frame that can move "
+            "with the contacts held"
+        )
+
+
+class ContactTerms:
+    """Contact-consistent dynamics terms at one state (see the module doc for the equations).
+
+    Build with :func:`compute_contact_terms`. Every matrix is evaluated lazily and cached.
+
+    Attributes:
+        terms: the free-floating :class:`~wbc.terms.TaskTerms` at the same state.
+        contacts: the contacts, in the order of the stacked λ.
+        robot, task: as in ``terms``.
+    """
+
+    def __init__(self, terms: TaskTerms, contacts: tuple[Contact, ...]):
+        self.terms = terms
+        self.contacts = contacts
+        self.robot: Robot = terms.robot
+        self.task: Task = terms.task
+        self.dims = tuple(c.dim for c in contacts)
+        """Rows of each contact in the stacked λ."""
+        self.num_rows = int(sum(self.dims))
+        """n_c, the size of the stacked contact force."""
+
+    # ---------------------------------------------------------------- kinematics
+    @cached_property
+    def contact_jacobian(self) -> np.ndarray:
+        """J_c, n_c × nv: stacked LOCAL frame Jacobians (3 linear rows for a point contact)."""
+        robot = self.robot
+        model, data = robot.model, robot.data
+        nv = robot.nv
+        out = np.empty((self.num_rows, nv))
+        if not self.contacts:
+            return out
+        pin.computeJointJacobians(model, data, self.terms.q)
+        row = 0
+        for c in self.contacts:
+            j6 = np.asarray(pin.getFrameJacobian(model, data, robot.frame_id(c.frame), pin.LOCAL))
+            out[row:row + c.dim] = j6.reshape(6, nv)[:c.dim]
+            row += c.dim
+        return out
+
+    @cached_property
+    def contact_drift(self) -> np.ndarray:
+        """J̇_c v, n_c (m/s², rad/s²): the contact acceleration at q̈ = 0, in the contact frames.
+
+        6-D contacts: the spatial acceleration (``getFrameAcceleration``, LOCAL); point contacts:
+        the classical acceleration of the point (``getFrameClassicalAcceleration``, LOCAL), as
+        Pinocchio's ``constraintDynamics`` (CONTACT_6D / CONTACT_3D). Zero when v is not given.
+        """
+        v = self.terms.v
+        out = np.zeros(self.num_rows)
+        if v is None or not self.contacts or not np.any(v):
+            return out
+        robot = self.robot
+        model, data = robot.model, robot.data
+        pin.forwardKinematics(model, data, self.terms.q, v, np.zeros(robot.nv))
+        row = 0
+        for c in self.contacts:
+            fid = robot.frame_id(c.frame)
+            if c.dim == 3:
+                out[row:row + 3] = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL).linear
+            else:
+                out[row:row + 6] = pin.getFrameAcceleration(model, data, fid, pin.LOCAL).vector
+            row += c.dim
+        return out
+
+    # ---------------------------------------------------------------- the projection (C7)
+    @cached_property
+    def _whitened(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Ŝ, Ĵ, ĥ, W) = L⁻¹ (Sᵀ, Jᵀ, h, J_cᵀ) in one triangular solve."""
+        t, robot = self.terms, self.robot
+        k, m, nc = robot.num_actuated, self.task.dim, self.num_rows
+        rhs = np.empty((robot.nv, k + m + 1 + nc))
+        rhs[:, :k] = robot.selection.T
+        rhs[:, k:k + m] = t.jacobian.T
+        rhs[:, k + m] = t.nonlinear_effects
+        rhs[:, k + m + 1:] = self.contact_jacobian.T
+        out = linalg.tri_solve(t.cholesky, rhs, lower=True)
+        return out[:, :k], out[:, k:k + m], out[:, k + m], out[:, k + m + 1:]
+
+    @cached_property
+    def _qr(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Q, R₁): full QR of W = L⁻¹ J_cᵀ, Q nv × nv orthogonal, R₁ n_c × n_c (rank checked).
+
+        Raises:
+            RedundantContactsError: J_c is not of full row rank.
+        """
+        nv, nc = self.robot.nv, self.num_rows
+        if nc == 0:
+            return np.eye(nv), np.zeros((0, 0))
+        w = self._whitened[3]
+        frames = [c.frame for c in self.contacts]
+        if nc > nv:
+            s = np.linalg.svd(w, compute_uv=False)
+            rank = int((s > 1e-9 * s.max()).sum()) if s.size and s.max() > 0 else 0
+            raise RedundantContactsError(rank, nc, float("inf"), frames)
+        qr, tau, _, info = dgeqrf(w)
+        if info != 0:  # pragma: no cover - invalid arguments only
+            raise InvalidInputError(f"QR of the contact Jacobian failed (LAPACK info {info})")
+        r1 = np.triu(qr[:nc, :nc])
+        diag = np.abs(r1.diagonal())
+        if diag.min() <= 1e-300 or linalg.triangular_rcond(r1, lower=False) < CONTACT_RCOND:
+            s = np.linalg.svd(w, compute_uv=False)
+            rank = int((s > CONTACT_RCOND * s.max()).sum()) if s.max() > 0 else 0
+            cond = float(s.max() / s.min()) if s.min() > 0 else float("inf")
+            raise RedundantContactsError(min(rank, nc - 1), nc, cond, frames)
+        work = np.zeros((nv, nv))
+        work[:, :nc] = qr
+        q, _, info = dorgqr(work, tau)
+        if info != 0:  # pragma: no cover
+            raise InvalidInputError(f"QR of the contact Jacobian failed (LAPACK info {info})")
+        return q, r1
+
+    @cached_property
+    def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                  np.ndarray]:
+        """(B, C, r, Q₁ᵀŜ, Q₁ᵀĥ, Q_⊥) of (C7)–(C8)."""
+        s_hat, j_hat, h_hat, _ = self._whitened
+        q, _ = self._qr
+        nc = self.num_rows
+        k, m = s_hat.shape[1], j_hat.shape[1]
+        stacked = q.T @ np.hstack((s_hat, j_hat, h_hat[:, None]))
+        top, bot = stacked[:nc], stacked[nc:]
+        return (bot[:, :k], bot[:, k:k + m], bot[:, k + m], top[:, :k], top[:, k + m],
+                q[:, nc:])
+
+    # ---------------------------------------------------------------- contact forces (C3, C8)
+    @cached_property
+    def contact_inertia(self) -> np.ndarray:
+        """Λ_c = (J_c A⁻¹ J_cᵀ)⁻¹ = R₁⁻¹ R₁⁻ᵀ, n_c × n_c (kg, kg·m, kg·m²)."""
+        r1 = self._qr[1]
+        ri = linalg.tri_solve(r1, np.eye(self.num_rows), lower=False) if self.num_rows else r1
+        lam = ri @ ri.T
+        return 0.5 * (lam + lam.T)
+
+    @cached_property
+    def contact_force_map(self) -> np.ndarray:
+        """K = Λ_c J_c A⁻¹ Sᵀ = R₁⁻¹ Q₁ᵀ Ŝ, n_c × k: λ(Γ) = λ₀ − K Γ (C3)."""
+        if not self.num_rows:
+            return np.zeros((0, self.robot.num_actuated))
+        return linalg.tri_solve(self._qr[1], self._projected[3], lower=False)
+
+    @cached_property
+    def contact_force_bias(self) -> np.ndarray:
+        """λ₀ = Λ_c (J_c A⁻¹ h − J̇_c v) = R₁⁻¹ (Q₁ᵀ ĥ − R₁⁻ᵀ J̇_c v), n_c (N, N·m): the contact
+        force at zero actuated torque (C3)."""
+        if not self.num_rows:
+            return np.zeros(0)
+        r1 = self._qr[1]
+        rhs = self._projected[4] - self._drift_hat
+        return linalg.tri_solve(r1, rhs, lower=False)
+
+    @cached_property
+    def _drift_hat(self) -> np.ndarray:
+        """R₁⁻ᵀ J̇_c v (n_c)."""
+        if not self.num_rows:
+            return np.zeros(0)
+        return linalg.tri_solve(self._qr[1], self.contact_drift, lower=False, trans=True)
+
+    def contact_forces(self, tau) -> np.ndarray:
+        """λ(Γ) = λ₀ − K Γ (C3): stacked contact forces (N, N·m; contact frames) for torques Γ (k)."""
+        tau = np.asarray(tau, dtype=float)
+        return self.contact_force_bias - self.contact_force_map @ tau
+
+    def acceleration(self, tau) -> np.ndarray:
+        """q̈ (nv) of the constrained dynamics (C4, computed as C9) for actuated torques Γ (k)."""
+        tau = np.asarray(tau, dtype=float)
+        b, _, r, _, _, q_perp = self._projected
+        lt_qdd = q_perp @ (b @ tau - r)
+        if self.num_rows:
+            lt_qdd -= self._qr[0][:, :self.num_rows] @ self._drift_hat
+        return linalg.tri_solve(self.terms.cholesky, lt_qdd, lower=True, trans=True)
+
+    @cached_property
+    def constrained_inverse_inertia(self) -> np.ndarray:
+        """A_c⁻¹ = A⁻¹ − A⁻¹ J_cᵀ Λ_c J_c A⁻¹ = L⁻ᵀ Q_⊥ Q_⊥ᵀ L⁻¹, nv × nv, PSD (C5, C7)."""
+        q_perp = self._projected[5]
+        half = linalg.tri_solve(self.terms.cholesky, q_perp, lower=True, trans=True)
+        out = half @ half.T
+        return 0.5 * (out + out.T)
+
+    # ---------------------------------------------------------------- task (C6, C10)
+    @property
+    def constrained_actuation(self) -> np.ndarray:
+        """B = Q_⊥ᵀ L⁻¹ Sᵀ, (nv − n_c) × k: Φ_c = S A_c⁻¹ Sᵀ = Bᵀ B."""
+        return self._projected[0]
+
+    @property
+    def constrained_task(self) -> np.ndarray:
+        """C = Q_⊥ᵀ L⁻¹ Jᵀ, (nv − n_c) × m: Λ_t⁻¹ = Cᵀ C."""
+        return self._projected[1]
+
+    @cached_property
+    def inverse_task_inertia(self) -> np.ndarray:
+        """Λ_t⁻¹ = J A_c⁻¹ Jᵀ = Cᵀ C, m × m (1/kg for a linear task)."""
+        c = self._projected[1]
+        out = c.T @ c
+        return 0.5 * (out + out.T)
+
+    @cached_property
+    def _task_qr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(U_C, R_C, s): thin QR C = U_C R_C and the singular values of C relative to those of
+        Ĵ = L⁻¹ Jᵀ (the same task without contacts): s_i ≪ 1 means the contacts hold that task
+        direction (nearly) still. Zeros when C has fewer rows than m."""
+        c = self._projected[1]
+        m = c.shape[1]
+        if c.shape[0] < m:
+            return np.zeros((c.shape[0], m)), np.zeros((m, m)), np.zeros(m)
+        u, r = np.linalg.qr(c)
+        top = float(np.linalg.norm(self._whitened[1], 2))
+        s = np.linalg.svd(r, compute_uv=False) / (top if top > 0 else 1.0)
+        return u, r, s
+
+    def _check_task(self) -> None:
+        s = self._task_qr[2]
+        if s.min(initial=np.inf) < DEFAULT_RCOND or not s.size:
+            m = self.task.dim
+            rank = int((s >= DEFAULT_RCOND).sum())
+            cond = float(s.max() / s.min()) if s.size == m and s.min() > 0 else float("inf")
+            raise TaskBlockedError(min(rank, m - 1), m, cond)
+
+    @cached_property
+    def task_inertia(self) -> np.ndarray:
+        """Λ_t = (J A_c⁻¹ Jᵀ)⁻¹ = R_C⁻¹ R_C⁻ᵀ, m × m (kg for a linear task) (C6).
+
+        Raises:
+            TaskBlockedError: (a RankDeficientError) the contacts hold a task direction still.
+        """
+        self._check_task()
+        r = self._task_qr[1]
+        ri = linalg.tri_solve(r, np.eye(r.shape[0]), lower=False)
+        lam = ri @ ri.T
+        return 0.5 * (lam + lam.T)
+
+    @cached_property
+    def torque_to_force(self) -> np.ndarray:
+        """X_c = Λ_t J A_c⁻¹ Sᵀ = R_C⁻¹ U_Cᵀ B, m × k: the task force of actuated torques (C6).
+
+        Raises:
+            TaskBlockedError: Λ_t does not exist.
+        """
+        self._check_task()
+        u, r, _ = self._task_qr
+        return linalg.tri_solve(r, u.T @ self._projected[0], lower=False)
+
+    def produced_force(self, tau) -> np.ndarray:
+        """F = X_c Γ (C6), N or N·m; when Λ_t does not exist, the least-norm force
+        (J A_c⁻¹ Jᵀ)⁺ J A_c⁻¹ Sᵀ Γ that explains the task acceleration of the torques."""
+        tau = np.asarray(tau, dtype=float)
+        try:
+            return self.torque_to_force @ tau
+        except TaskBlockedError:
+            c, b = self._projected[1], self._projected[0]
+            return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ (c.T @ (b @ tau))
+
+    @cached_property
+    def mass_normalised_actuation(self) -> np.ndarray:
+        """B̃ = B L_M, (nv − n_c) × k (torques in the coordinates y = L_M⁻¹ Γ, ‖y‖² = ΓᵀΦΓ)."""
+        return self._projected[0] @ self.terms.actuated_inertia_cholesky
+
+    @cached_property
+    def actuated_task_map(self) -> np.ndarray:
+        """D_c = B̃ᵀ C = L_Mᵀ Bᵀ C, k × m: X_c = Λ_t D_cᵀ L_M⁻¹; D without contacts."""
+        return self.mass_normalised_actuation.T @ self._projected[1]
+
+    @cached_property
+    def _gram(self) -> tuple[np.ndarray | None, float]:
+        d = self.actuated_task_map
+        if d.shape[0] < d.shape[1]:
+            return None, 0.0
+        try:
+            lg = linalg.cholesky_lower(d.T @ d)
+        except linalg.NotPositiveDefinite:
+            return None, 0.0
+        return lg, linalg.triangular_rcond(lg, lower=True)
+
+    @property
+    def gram_cholesky(self) -> tuple[np.ndarray | None, float]:
+        """(L_G, rcond) of G_c = D_cᵀ D_c (None when the factorisation fails)."""
+        return self._gram
+
+    @property
+    def singular_values(self) -> np.ndarray:
+        """Singular values of D_c (the mass-normalised X_c up to Λ_t), descending."""
+        return np.linalg.svd(self.actuated_task_map, compute_uv=False)
+
+    @cached_property
+    def normalised_singular_values(self) -> np.ndarray:
+        """Singular values of E = D_c R_C⁻¹ (k × m), descending, in [0, 1]: E Eᵀ = D_c Λ_t D_cᵀ,
+        so σ_i is the fraction of a task acceleration direction the torques can produce through
+        the contacts (all 1 for a fully actuated, contact-free robot). Scale free."""
+        self._check_task()
+        e = linalg.tri_solve(self._task_qr[1], self.actuated_task_map.T, lower=False, trans=True)
+        return np.linalg.svd(e, compute_uv=False)
+
+    def check_rank(self, rcond: float = DEFAULT_RCOND) -> None:
+        """Raise RankDeficientError when X_c has rank below the task dimension m.
+
+        X_c = Λ_t D_cᵀ L_M⁻¹ with Λ_t and L_M invertible, so X_c has the rank of D_c. Tests: the
+        scale-free singular values of D_c R_C⁻¹ (``normalised_singular_values``) ≥ rcond, and the
+        rcond estimate of the Cholesky factor of D_cᵀ D_c (the ideal mapping solves with it) ≥
+        rcond, as :meth:`wbc.terms.TaskTerms.check_rank`. TaskBlockedError when Λ_t itself does not
+        exist.
+        """
+        s = self.normalised_singular_values
+        lg, rc = self._gram
+        m = self.task.dim
+        if lg is None or rc < rcond or s.size < m or s.min() < rcond:
+            rank = int((s >= rcond).sum())
+            cond = float(s.max() / s.min()) if s.size == m and s.min() > 0 else float("inf")
+            raise RankDeficientError(min(rank, m - 1), m, cond, what="X_c = Λ_t J A_c⁻¹ Sᵀ")
+
+    # ---------------------------------------------------------------- holding torques
+    @cached_property
+    def _holding(self) -> tuple[np.ndarray, float]:
+        b_tilde = self.mass_normalised_actuation
+        r = self._projected[2]
+        if b_tilde.size == 0:
+            return np.zeros(self.robot.num_actuated), float(np.linalg.norm(r))
+        y, *_ = np.linalg.lstsq(b_tilde, r, rcond=HOLD_RCOND)
+        residual = float(np.linalg.norm(b_tilde @ y - r))
+        return self.terms.actuated_inertia_cholesky @ y, residual
+
+    @property
+    def holding_torques(self) -> np.ndarray:
+        """Γ_h (k; N or N·m): the least-ΓᵀΦΓ torques with A_c⁻¹ (SᵀΓ − h) = 0 (module doc); the
+        least-squares solution when they cannot hold (see ``holding_residual``). A copy."""
+        return self._holding[0].copy()
+
+    @property
+    def holding_residual(self) -> float:
+        """‖B Γ_h − r‖ = √(q̈ᵀ A q̈) of the acceleration the holding torques leave at v = 0
+        (√kg·m/s²); 0 (to rounding) when the robot can be held. Compare with
+        ``unheld_acceleration_norm`` (the same norm at zero torque)."""
+        return self._holding[1]
+
+    @property
+    def unheld_acceleration_norm(self) -> float:
+        """‖r‖ = √(q̈ᵀ A q̈) of the acceleration at zero torque and v = 0 (√kg·m/s²)."""
+        return float(np.linalg.norm(self._projected[2]))
+
+
+def compute_contact_terms(
+    robot: Robot, q, task: Task, contacts, v=None, *, terms: TaskTerms | None = None
+) -> ContactTerms:
+    """The contact-consistent terms of ``robot`` at (q, v) for ``task`` with ``contacts`` held.
+
+    Args:
+        robot: the robot.
+        q: configuration (nq).
+        task: the force task.
+        contacts: a :class:`~wbc.contacts.Contact`, a sequence of them, or None (no contact: the
+            terms reduce to the free-floating ones).
+        v: velocity (nv; m/s, rad/s), or None for zero (then J̇_c v = 0 and h = g).
+        terms: the :class:`~wbc.terms.TaskTerms` at the same (q, v) if already computed.
+
+    Returns:
+        The terms; the last ones are cached on the robot (same q, v, task and contacts → the same
+        object).
+
+    Raises:
+        InvalidInputError: bad q, v, contacts, or ``terms`` for another robot, task or state.
+        UnknownFrameError: a contact frame or the task frame is not in the model.
+        RedundantContactsError: J_c is not of full row rank (a RankDeficientError).
+    """
+    if not isinstance(robot, Robot):
+        raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
+    contacts = as_contacts(contacts)
+    for c in contacts:
+        robot.frame_id(c.frame)  # UnknownFrameError with the valid names
+    if terms is None:
+        terms = compute_terms(robot, q, task, v)
+    else:
+        if not isinstance(terms, TaskTerms) or terms.robot is not robot or terms.task != task:
+            raise InvalidInputError("terms were computed for another robot or task")
+        qv = robot.check_configuration(q)
+        vv = None if v is None else robot.check_velocity(v)
+        same_v = (terms.v is None and (vv is None or not vv.any())) or (
+            terms.v is not None and vv is not None and np.array_equal(terms.v, vv)) or (
+            terms.v is not None and vv is None and not terms.v.any())
+        if not np.array_equal(terms.q, qv) or not same_v:
+            raise InvalidInputError("terms were computed at another configuration or velocity")
+    key = (id(terms), contacts)
+    cached = getattr(robot, "_contact_terms_cache", None)
+    if cached is not None and cached[0] == key and cached[1].terms is terms:
+        return cached[1]
+    out = ContactTerms(terms, contacts)
+    out._qr  # noqa: B018  (RedundantContactsError now, not at the first use)
+    robot._contact_terms_cache = (key, out)
+    return out
