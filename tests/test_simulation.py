@@ -168,3 +168,77 @@ def test_streaming_metrics_match_exact_statistics():
     assert s.rms() == pytest.approx(np.sqrt((x**2).mean()), rel=1e-12)
     assert (s.low, s.high) == (x.min(), x.max())
     assert h.counts.nbytes < 2000  # constant memory, whatever the run length
+
+
+@pytest.mark.parametrize("name", ["space_arm", "planar_space_robot", "humanoid", "two_mass",
+                                  "dual_arm_satellite", "fixed_arm"])
+def test_link_poses_closed_form_match_forward_kinematics(name):
+    """The recorded link poses (closed form, no FK per step) equal the FK ones at random states."""
+    import pinocchio as pin
+
+    from wbc.simulation import LinkPoseComputer
+
+    robot = _robot(name)
+    links = LinkPoseComputer(robot)
+    assert links.closed_form
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = pin.integrate(robot.model, robot.neutral(), rng.normal(size=robot.nv))
+        a, b = links.values(q), links._kinematics(q)
+        np.testing.assert_allclose(a[:, :3], b[:, :3], atol=1e-12)
+        # a quaternion and its opposite are the same rotation
+        d = np.minimum(np.abs(a[:, 3:] - b[:, 3:]).max(axis=1), np.abs(a[:, 3:] + b[:, 3:]).max(axis=1))
+        assert d.max() <= 1e-12
+        poses = links(q)
+        assert poses.packed is a or np.array_equal(poses.packed, a)
+        np.testing.assert_array_equal(poses.translations, a[:, :3])
+
+
+_TWO_LINKS = """<robot name="two"><link name="base"><inertial><mass value="1"/>
+  <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tip"><inertial><mass value="1"/>
+  <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool"><inertial><mass value="1"/>
+  <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="j" type="{kind}"><parent link="base"/><child link="tip"/>
+  <origin xyz="0 0 1" rpy="0.1 0.2 0.3"/><axis xyz="0 0.6 0.8"/>
+  <limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
+  <joint name="f" type="{second}"><parent link="tip"/><child link="tool"/>
+  <origin xyz="0.1 0.2 0.3" rpy="0.3 0.2 0.1"/><axis xyz="1 0 0"/>
+  <limit effort="10" velocity="1" lower="-3" upper="3"/></joint></robot>"""
+
+
+@pytest.mark.parametrize("kind, closed", [("revolute", True), ("prismatic", True), ("floating", True),
+                                         ("continuous", False)])
+def test_link_poses_unaligned_axes_and_fallback(tmp_path, kind, closed):
+    """Unaligned revolute / prismatic axes and fixed offsets have the closed form; a continuous
+    joint (cos, sin) has none and uses forward kinematics; a floating joint between links reads
+    its pose from q."""
+    import pinocchio as pin
+
+    from wbc.simulation import LinkPoseComputer
+
+    path = tmp_path / "two.urdf"
+    path.write_text(_TWO_LINKS.format(kind=kind, second="revolute" if kind == "floating" else "fixed"))
+    robot = wbc.Robot.from_urdf(path, unactuated=["j"] if kind == "floating" else ())
+    links = LinkPoseComputer(robot)
+    assert links.closed_form is closed
+    assert links.children == ("base", "tip", "tool")
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        q = pin.integrate(robot.model, robot.neutral(), rng.normal(size=robot.nv))
+        a, b = links.values(q), links._kinematics(q)
+        np.testing.assert_allclose(a[:, :3], b[:, :3], atol=1e-12)
+        d = np.minimum(np.abs(a[:, 3:] - b[:, 3:]).max(axis=1), np.abs(a[:, 3:] + b[:, 3:]).max(axis=1))
+        assert d.max() <= 1e-12
+
+
+def test_plant_momentum_and_energy_match_the_separate_calls():
+    robot = _robot("space_arm")
+    plant = Plant(robot, 1e-3)
+    rng = np.random.default_rng(2)
+    q = robot.random_configuration(rng)
+    v = rng.normal(size=robot.nv)
+    h, e = plant.momentum_and_energy(q, v)
+    np.testing.assert_allclose(h, plant.momentum(q, v), rtol=0, atol=1e-12)
+    assert abs(e - plant.kinetic_energy(q, v)) <= 1e-12 * e

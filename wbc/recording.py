@@ -152,6 +152,9 @@ class LinkPoses:
     children: tuple[str, ...]
     translations: np.ndarray
     rotations_xyzw: np.ndarray
+    #: optional (n, 7) float64 C-contiguous array [translation | rotation_xyzw] whose column
+    #: views are ``translations`` and ``rotations_xyzw``: given, the recorder uses it as is.
+    packed: np.ndarray | None = None
 
 
 @dataclass(slots=True)
@@ -580,7 +583,7 @@ class _MessageSink:
 
 class _Run:
     __slots__ = ("name", "tf_ch", "js_ch", "plant_ch", "ctrl", "js_enc", "steps", "t_last_ns",
-                 "joint_names", "controllers", "tf_cache", "tf_key", "tf_enc")
+                 "joint_names", "controllers", "tf_cache", "tf_key", "tf_enc", "tf_names")
 
     def __init__(self, name: str):
         self.name = name
@@ -589,6 +592,7 @@ class _Run:
         self.tf_cache: dict[tuple[str, ...], _TfEncoder] = {}
         self.tf_key: tuple[str, ...] | None = None
         self.tf_enc: _TfEncoder | None = None
+        self.tf_names: tuple[Any, Any] = (None, None)
 
 
 def _check_name(kind: str, name: Any) -> str:
@@ -892,11 +896,16 @@ class Recorder:
         self._run_order.append(run)
 
     def _tf_values(self, st: _Run, links: Any) -> tuple[_TfEncoder, np.ndarray]:
-        if isinstance(links, LinkPoses):
+        if type(links) is LinkPoses:
+            vals = links.packed
+            if (vals is None or type(vals) is not np.ndarray or vals.dtype != _F8
+                    or vals.shape != (len(links.children), 7) or not vals.flags.c_contiguous):
+                vals = np.empty((len(links.children), 7), dtype=_F8)
+                vals[:, :3] = links.translations
+                vals[:, 3:] = links.rotations_xyzw
+            if links.parents is st.tf_names[0] and links.children is st.tf_names[1]:
+                return st.tf_enc, vals  # type: ignore[return-value]
             key = tuple(links.parents) + tuple(links.children)
-            vals = np.empty((len(links.children), 7), dtype=_F8)
-            vals[:, :3] = links.translations
-            vals[:, 3:] = links.rotations_xyzw
         else:
             names: list[str] = []
             nap = names.append
@@ -946,6 +955,11 @@ class Recorder:
                 st.tf_cache[key] = enc
             st.tf_key = key
             st.tf_enc = enc
+        if type(links) is LinkPoses and isinstance(links.parents, tuple) \
+                and isinstance(links.children, tuple):
+            st.tf_names = (links.parents, links.children)  # the same tuples next step: no key
+        else:
+            st.tf_names = (None, None)
         return enc, vals  # type: ignore[return-value]
 
     def write_step(self, run: str, t: float, *, plant: PlantSample,

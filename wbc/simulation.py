@@ -125,37 +125,76 @@ class Plant:
         return pin.aba(self.model, self.data, q, v, tau)
 
     def _dexpinv(self, theta: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        if not self._lie:
-            return xi
+        """ξ + ½ [Θ, ξ] + 1/12 [Θ, [Θ, ξ]] on the free-flyer blocks, ξ elsewhere (a new array)."""
         out = xi.copy()
         for i in self._lie:
-            th = theta[i:i + 6].tolist()
-            a1 = _ad(th, xi[i:i + 6].tolist())
-            a2 = _ad(th, a1)
-            out[i:i + 6] += [0.5 * x + y / 12.0 for x, y in zip(a1, a2, strict=True)]
+            mv0, mv1, mv2, mw0, mw1, mw2 = theta[i:i + 6].tolist()
+            nv0, nv1, nv2, nw0, nw1, nw2 = xi[i:i + 6].tolist()
+            # a = [Θ, ξ], b = [Θ, a] (spatial cross product of motions [v; ω]), in plain floats
+            a0 = mw1 * nv2 - mw2 * nv1 + mv1 * nw2 - mv2 * nw1
+            a1 = mw2 * nv0 - mw0 * nv2 + mv2 * nw0 - mv0 * nw2
+            a2 = mw0 * nv1 - mw1 * nv0 + mv0 * nw1 - mv1 * nw0
+            a3 = mw1 * nw2 - mw2 * nw1
+            a4 = mw2 * nw0 - mw0 * nw2
+            a5 = mw0 * nw1 - mw1 * nw0
+            out[i:i + 6] = (
+                nv0 + 0.5 * a0 + (mw1 * a2 - mw2 * a1 + mv1 * a5 - mv2 * a4) / 12.0,
+                nv1 + 0.5 * a1 + (mw2 * a0 - mw0 * a2 + mv2 * a3 - mv0 * a5) / 12.0,
+                nv2 + 0.5 * a2 + (mw0 * a1 - mw1 * a0 + mv0 * a4 - mv1 * a3) / 12.0,
+                nw0 + 0.5 * a3 + (mw1 * a5 - mw2 * a4) / 12.0,
+                nw1 + 0.5 * a4 + (mw2 * a3 - mw0 * a5) / 12.0,
+                nw2 + 0.5 * a5 + (mw0 * a4 - mw1 * a3) / 12.0,
+            )
         return out
 
     def step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance (q, v) by dt under the full joint torque ``tau`` (nv, zero on passive joints)."""
-        dt, model = self.dt, self.model
+        dt, model, acc = self.dt, self.model, self.acceleration
+        integrate = pin.integrate
         if self.integrator == "semi_implicit_euler":
-            v1 = v + dt * self.acceleration(q, v, tau)
-            return pin.integrate(model, q, v1 * dt), v1
-        a1 = self.acceleration(q, v, tau)
-        th2 = 0.5 * dt * v
-        v2 = v + 0.5 * dt * a1
-        a2 = self.acceleration(pin.integrate(model, q, th2), v2, tau)
-        f2 = self._dexpinv(th2, v2)
-        th3 = 0.5 * dt * f2
-        v3 = v + 0.5 * dt * a2
-        a3 = self.acceleration(pin.integrate(model, q, th3), v3, tau)
-        f3 = self._dexpinv(th3, v3)
-        th4 = dt * f3
-        v4 = v + dt * a3
-        a4 = self.acceleration(pin.integrate(model, q, th4), v4, tau)
-        f4 = self._dexpinv(th4, v4)
-        q_next = pin.integrate(model, q, dt / 6.0 * (v + 2 * f2 + 2 * f3 + f4))
-        v_next = v + dt / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+            v1 = v + dt * acc(q, v, tau)
+            return integrate(model, q, v1 * dt), v1
+        h = 0.5 * dt
+        a1 = acc(q, v, tau)
+        th2 = h * v
+        v2 = h * a1
+        v2 += v
+        a2 = acc(integrate(model, q, th2), v2, tau)
+        if self._lie:
+            f2 = self._dexpinv(th2, v2)
+            th3 = h * f2
+            v3 = h * a2
+            v3 += v
+            a3 = acc(integrate(model, q, th3), v3, tau)
+            f3 = self._dexpinv(th3, v3)
+            th4 = dt * f3
+            v4 = dt * a3
+            v4 += v
+            a4 = acc(integrate(model, q, th4), v4, tau)
+            f4 = self._dexpinv(th4, v4)
+        else:
+            f2 = v2
+            v3 = h * a2
+            v3 += v
+            a3 = acc(integrate(model, q, h * v2), v3, tau)
+            f3 = v3
+            v4 = dt * a3
+            v4 += v
+            a4 = acc(integrate(model, q, dt * v3), v4, tau)
+            f4 = v4
+        # q ⊕ dt/6 (v + 2 f2 + 2 f3 + f4), v + dt/6 (a1 + 2 a2 + 2 a3 + a4)
+        s = f2 + f3
+        s *= 2.0
+        s += v
+        s += f4
+        s *= dt / 6.0
+        q_next = integrate(model, q, s)
+        v_next = a2 + a3  # (the accelerations are not modified: a subclass may keep them)
+        v_next *= 2.0
+        v_next += a1
+        v_next += a4
+        v_next *= dt / 6.0
+        v_next += v
         return q_next, v_next
 
     def momentum(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -167,19 +206,11 @@ class Plant:
         """Kinetic energy, J."""
         return float(pin.computeKineticEnergy(self.model, self.data, q, v))
 
-
-def _ad(m: list[float], n: list[float]) -> list[float]:
-    """Spatial cross product of motions [v; ω] (Pinocchio order): m ×ₘ n, in plain floats."""
-    mv0, mv1, mv2, mw0, mw1, mw2 = m
-    nv0, nv1, nv2, nw0, nw1, nw2 = n
-    return [
-        mw1 * nv2 - mw2 * nv1 + mv1 * nw2 - mv2 * nw1,
-        mw2 * nv0 - mw0 * nv2 + mv2 * nw0 - mv0 * nw2,
-        mw0 * nv1 - mw1 * nv0 + mv0 * nw1 - mv1 * nw0,
-        mw1 * nw2 - mw2 * nw1,
-        mw2 * nw0 - mw0 * nw2,
-        mw0 * nw1 - mw1 * nw0,
-    ]
+    def momentum_and_energy(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """(:meth:`momentum`, :meth:`kinetic_energy`) with one forward kinematics pass."""
+        model, data = self.model, self.data
+        h = pin.computeCentroidalMomentum(model, data, q, v).vector.copy()
+        return h, float(pin.computeKineticEnergy(model, data))  # reads data.v of that pass
 
 
 # ---------------------------------------------------------------- reference
@@ -225,10 +256,10 @@ class Reference:
             self.u, self.w = a, np.cross(n, a)
             # start on the circle at the initial position's side: centre = p0 + offset, phase 0 at u
         self.p0 = p0
-
-    @property
-    def is_force(self) -> bool:
-        return self.target.type == "force"
+        self.is_force = t.type == "force"
+        # a position task on x, y, z (rows 0-2 in order): F = Kp (x_t - x) + Kd (v_t - xdot)
+        self._xyz = self.rows.tolist() == [0, 1, 2]
+        self._zero3 = np.zeros(3)
 
     def position(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Target position (m) and velocity (m/s) at time t."""
@@ -240,8 +271,8 @@ class Reference:
             vel = tg.radius * w * (-s * self.u + c * self.w)
             return pos, vel
         if tg.type == "point":
-            return self.center, np.zeros(3)
-        return self.p0, np.zeros(3)
+            return self.center, self._zero3
+        return self.p0, self._zero3
 
     def force_desired(self, t: float, p: np.ndarray, rot: np.ndarray, xdot: np.ndarray) -> np.ndarray:
         """F_desired (m; N or N·m) at time t, frame position p, rotation rot, task velocity ẋ."""
@@ -249,6 +280,12 @@ class Reference:
             tg = self.target
             return self.force + self.amp * math.sin(2 * math.pi * t / tg.period)
         pt, vt = self.position(t)
+        if self._xyz:
+            f = pt - p
+            f *= self.kp
+            if vt is self._zero3:
+                return f - self.kd * xdot
+            return f + self.kd * (vt - xdot)
         err = np.empty(self.rows.size)
         verr = -xdot.copy()
         nl = self.lin.size
@@ -370,27 +407,39 @@ class _MetricsAccumulator:
         self.last_above = -1  # last step whose error exceeded the tolerance
 
     def add(self, i: int, error: float, commands: dict[str, Command], fd: np.ndarray):
-        if not math.isnan(error):
+        if error == error:  # not NaN
             self.err.add(error)
             self.last_error = error
             if error > self.tol:
                 self.last_above = i
-        nfd = math.sqrt(float(fd @ fd))
+        nfd = math.sqrt(fd @ fd)
+        driver = self.m.driver
+        d = None
+        nf = 0.0
         for name, cmd in commands.items():
+            if name == driver:
+                d = cmd
             if nfd > 1e-9:
-                self.ratio_by[name].add(math.sqrt(float(cmd.force @ cmd.force)) / nfd)
+                f = cmd.force
+                n = math.sqrt(f @ f)
+                self.ratio_by[name].add(n / nfd)
+                if d is cmd:
+                    nf = n
             if name == "qp":
                 self.qp_time.add(cmd.solve_time)
-                self.m.qp_fallbacks += int(cmd.fallback)
-        d = commands[self.m.driver]
+                if cmd.fallback:
+                    self.m.qp_fallbacks += 1
+        if d is None:
+            d = commands[driver]
         if nfd > 1e-9:
-            nf = math.sqrt(float(d.force @ d.force))
             self.ratio.add(nf / nfd)
             if nf > 1e-12:
                 c = min(1.0, max(-1.0, float(d.force @ fd) / (nf * nfd)))
                 self.angle.add(math.degrees(math.acos(c)))
-        self.m.limit_hit_steps += int(d.limits_hit.size > 0)
-        self.m.damped_steps += int(d.damped)
+        if d.limits_hit.size:
+            self.m.limit_hit_steps += 1
+        if d.damped:
+            self.m.damped_steps += 1
         self.n = i + 1
 
     def finish(self, wall: float, interrupted: bool) -> RunMetrics:
@@ -447,8 +496,37 @@ def urdf_link_tree(urdf_text: str) -> list[tuple[str, str]]:
     return order
 
 
+_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
+                  "JointModelRZ": (0.0, 0.0, 1.0)}
+_PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0),
+                   "JointModelPZ": (0.0, 0.0, 1.0)}
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions in (x, y, z, w) order."""
+    av, aw, bv, bw = a[:3], a[3], b[:3], b[3]
+    out = np.empty(4)
+    out[:3] = aw * bv + bw * av + np.cross(av, bv)
+    out[3] = aw * bw - av @ bv
+    return out
+
+
+def _xyzw(rotation: np.ndarray) -> np.ndarray:
+    return np.array(pin.Quaternion(rotation).coeffs(), dtype=float)
+
+
 class LinkPoseComputer:
-    """Per step: every URDF link's pose relative to its parent link, in bulk arrays."""
+    """Per step: every URDF link's pose relative to its parent link, in bulk arrays.
+
+    A link's pose relative to its parent link is A · M_j(q_j) · B with A, B constant placements
+    (URDF joint origin and Pinocchio frame placements) and M_j the motion of the one joint between
+    them (none for a fixed joint). For revolute and prismatic joints this is linear in
+    (cos θ/2, sin θ/2) for the quaternion and in (1, cos θ, sin θ, d) for the translation, so all
+    links are evaluated at once as one batched product W(q) · C with precomputed coefficients C —
+    no forward kinematics and no Python loop over the links; a free-flyer root reads its pose
+    from q. Models with other joints (spherical, planar, mimic, ...) use forward kinematics; the
+    closed form is checked against it at construction and is used only where it agrees.
+    """
 
     def __init__(self, robot: Robot):
         from .recording import LinkPoses
@@ -461,18 +539,139 @@ class LinkPoseComputer:
         self.child_ids = [model.getFrameId(c) for c in self.children]
         self.parent_ids = [model.getFrameId(p) if p != "world" else -1 for p in self.parents]
         self.model, self.data = model, model.createData()
+        self._coef = None
+        try:
+            fast = self._compile()
+        except (ValueError, IndexError, AttributeError, RuntimeError):  # pragma: no cover
+            fast = None
+        if fast is not None:
+            self._qidx, self._scale, self._coef, self._ff = fast
+            if not self._agrees():
+                self._coef = None
 
-    def __call__(self, q: np.ndarray):
+    # ---- the closed form
+
+    def _compile(self):
+        model = self.model
+        n = len(self.children)
+        qidx = np.zeros((n, 3), dtype=np.intp)
+        scale = np.zeros((n, 3))
+        coef = np.zeros((n, 9, 7))  # W = [cos a, sin a, a] (a: half angle, angle, displacement)
+        ff: list[tuple[int, int, pin.SE3 | None, pin.SE3 | None]] = []
+        one = pin.SE3.Identity()
+        for k, (c, p) in enumerate(zip(self.child_ids, self.parent_ids, strict=True)):
+            fc = model.frames[c]
+            jc, pc = fc.parentJoint, fc.placement
+            if p < 0:
+                jp, pp = 0, one
+            else:
+                fp = model.frames[p]
+                jp, pp = fp.parentJoint, fp.placement
+            if jc == jp:  # fixed: constant
+                rel = pp.actInv(pc)
+                coef[k, 0, :3] = rel.translation  # cos(0) = 1
+                coef[k, 0, 3:] = _xyzw(rel.rotation)
+                continue
+            if model.parents[jc] != jp:
+                return None
+            a_se3 = pp.actInv(model.jointPlacements[jc])
+            b_se3 = pc
+            joint = model.joints[jc]
+            kind = joint.shortname()
+            iq = model.idx_qs[jc]
+            if kind == "JointModelFreeFlyer":
+                ff.append((k, iq, None if a_se3.isIdentity() else a_se3.copy(),
+                           None if b_se3.isIdentity() else b_se3.copy()))
+                continue
+            if kind in _REVOLUTE_AXES or kind == "JointModelRevoluteUnaligned":
+                axis = np.array(_REVOLUTE_AXES[kind] if kind in _REVOLUTE_AXES
+                                else joint.extract().axis, dtype=float)
+                revolute = True
+            elif kind in _PRISMATIC_AXES or kind == "JointModelPrismaticUnaligned":
+                axis = np.array(_PRISMATIC_AXES[kind] if kind in _PRISMATIC_AXES
+                                else joint.extract().axis, dtype=float)
+                revolute = False
+            else:
+                return None
+            axis = axis / np.linalg.norm(axis)
+            ra, pa = a_se3.rotation, a_se3.translation
+            rb, pb = b_se3.rotation, b_se3.translation
+            qa, qb = _xyzw(ra), _xyzw(rb)
+            q0 = _quat_mul(qa, qb)
+            qidx[k] = iq
+            if revolute:
+                # q = cos(θ/2) qa⊗qb + sin(θ/2) qa⊗(axis, 0)⊗qb
+                # p = pa + Ra (Rj pb), Rj pb = pb cos θ + (axis × pb) sin θ + axis (axis·pb)(1 − cos θ)
+                scale[k] = (0.5, 1.0, 0.0)
+                q1 = _quat_mul(_quat_mul(qa, np.array([*axis, 0.0])), qb)
+                par = axis * (axis @ pb)
+                coef[k, 0, 3:] = q0               # cos(θ/2)
+                coef[k, 3, 3:] = q1               # sin(θ/2)
+                coef[k, 2, :3] = pa + ra @ par    # cos(0) = 1
+                coef[k, 1, :3] = ra @ (pb - par)  # cos θ
+                coef[k, 4, :3] = ra @ np.cross(axis, pb)  # sin θ
+            else:
+                # q = qa⊗qb; p = pa + Ra (pb + axis d)
+                scale[k] = (0.0, 0.0, 1.0)
+                coef[k, 0, 3:] = q0
+                coef[k, 0, :3] = pa + ra @ pb
+                coef[k, 8, :3] = ra @ axis        # d
+        return qidx, scale, coef, ff
+
+    def _closed_form(self, q: np.ndarray) -> np.ndarray:
+        a = q[self._qidx] * self._scale
+        w = np.concatenate((np.cos(a), np.sin(a), a), axis=1)
+        vals = np.matmul(w[:, None, :], self._coef).reshape(-1, 7)
+        for k, iq, a_se3, b_se3 in self._ff:
+            if a_se3 is None and b_se3 is None:
+                vals[k] = q[iq:iq + 7]
+            else:
+                m = pin.XYZQUATToSE3(q[iq:iq + 7])
+                if a_se3 is not None:
+                    m = a_se3 * m
+                if b_se3 is not None:
+                    m = m * b_se3
+                vals[k] = pin.SE3ToXYZQUAT(m)
+        return vals
+
+    def _kinematics(self, q: np.ndarray) -> np.ndarray:
+        """The same poses by forward kinematics (reference, and models the closed form lacks)."""
         pin.framesForwardKinematics(self.model, self.data, q)
         oMf = self.data.oMf
-        n = len(self.children)
-        trans = np.empty((n, 3))
-        rot = np.empty((n, 4))
+        vals = np.empty((len(self.children), 7))
         for i, (c, p) in enumerate(zip(self.child_ids, self.parent_ids, strict=True)):
             rel = oMf[c] if p < 0 else oMf[p].actInv(oMf[c])
-            trans[i] = rel.translation
-            rot[i] = pin.Quaternion(rel.rotation).coeffs()
-        return self._LinkPoses(self.parents, self.children, trans, rot)
+            vals[i, :3] = rel.translation
+            vals[i, 3:] = pin.Quaternion(rel.rotation).coeffs()
+        return vals
+
+    def _agrees(self) -> bool:
+        rng = np.random.default_rng(0)
+        q0 = pin.neutral(self.model)
+        for trial in range(3):
+            q = q0 if trial == 0 else pin.integrate(self.model, q0, rng.normal(size=self.model.nv))
+            a, b = self._closed_form(q), self._kinematics(q)
+            if not np.allclose(a[:, :3], b[:, :3], rtol=0.0, atol=1e-9):
+                return False
+            # q and -q are the same rotation
+            same = np.minimum(np.abs(a[:, 3:] - b[:, 3:]).max(axis=1),
+                              np.abs(a[:, 3:] + b[:, 3:]).max(axis=1))
+            if same.size and same.max() > 1e-9:
+                return False
+        return True
+
+    @property
+    def closed_form(self) -> bool:
+        """True when the poses come from the closed form (no forward kinematics per step)."""
+        return self._coef is not None
+
+    def values(self, q: np.ndarray) -> np.ndarray:
+        """(n, 7) float array: per link translation xyz then quaternion xyzw."""
+        return self._closed_form(q) if self._coef is not None else self._kinematics(q)
+
+    def __call__(self, q: np.ndarray):
+        vals = self.values(q)
+        return self._LinkPoses(self.parents, self.children, vals[:, :3], vals[:, 3:], vals)
 
 
 # ---------------------------------------------------------------- the run
@@ -528,19 +727,32 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
     run = run_name or driver
     rec = recorder
     links = None
+    model = robot.model
+    act = robot.actuated_dofs
+    nv = robot.nv
+    items = list(controllers.items())
+    lin = ref.lin
+    xyz_error = lin.tolist() == [0, 1, 2]
     if rec is not None:
         from .recording import ControllerSample, PlantSample
 
         links = LinkPoseComputer(robot)
-        joint_ids = [j for j in range(1, robot.model.njoints) if robot.model.nqs[j] == 1
-                     and robot.model.nvs[j] == 1]
-        joint_names = [robot.model.names[j] for j in joint_ids]
-        jq = np.array([robot.model.idx_qs[j] for j in joint_ids], dtype=int)
-        jv = np.array([robot.model.idx_vs[j] for j in joint_ids], dtype=int)
+        joint_ids = [j for j in range(1, model.njoints) if model.nqs[j] == 1 and model.nvs[j] == 1]
+        joint_names = [model.names[j] for j in joint_ids]
+        jq = _index_or_slice([model.idx_qs[j] for j in joint_ids])
+        jv = _index_or_slice([model.idx_vs[j] for j in joint_ids])
         rec.begin_run(run, joint_names=joint_names, controllers=list(sc.controllers))
+        # one sample object per stream, refilled every step (the recorder encodes at once)
+        plant_sample = PlantSample(time_s=0.0, q=q, v=v, ee_position=q, target_position=q,
+                                   tracking_error=0.0, momentum=q, kinetic_energy=0.0)
+        samples = [ControllerSample(controller=n, driving=(n == driver), force_desired=q, force=q,
+                                    tau=q, tau_lower=c.lower, tau_upper=c.upper)
+                   for n, c in items]
+        record = list(zip(samples, [n for n, _ in items], strict=True))
     start = time.perf_counter()
     interrupted = False
     progress_every = max(1, steps // 200)
+    nan = float("nan")
     try:
         for i in range(steps):
             t = i * dt
@@ -549,36 +761,40 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
             p, rot = placement.translation, placement.rotation
             xdot = terms.jacobian @ v
             fd = ref.force_desired(t, p, rot, xdot)
-            commands = {n: c.command(terms, v, fd) for n, c in controllers.items()}
+            commands = {n: c.command(terms, v, fd) for n, c in items}
             drive = commands[driver]
             if ref.is_force:
-                error, target = float("nan"), p.copy()
+                error, target = nan, p
             else:
-                target, _ = ref.position(t)
-                rows = ref.lin
-                error = float(np.linalg.norm((target - p)[rows])) if rows.size else \
-                    float(np.linalg.norm(pin.log3(ref.r0 @ rot.T)))
+                target = ref.position(t)[0]
+                if xyz_error:
+                    e = target - p
+                    error = math.sqrt(e @ e)
+                elif lin.size:
+                    error = float(np.linalg.norm((target - p)[lin]))
+                else:
+                    error = float(np.linalg.norm(pin.log3(ref.r0 @ rot.T)))
             acc.add(i, error, commands, fd)
+            tau_full = np.zeros(nv)
+            tau_full[act] = drive.tau_applied
             if rec is not None:
-                tau_full = robot.full_torque(drive.tau_applied)
-                plant_sample = PlantSample(
-                    time_s=t, q=q, v=v, ee_position=p.copy(), target_position=np.asarray(target),
-                    tracking_error=0.0 if math.isnan(error) else error,
-                    momentum=plant.momentum(q, v), kinetic_energy=plant.kinetic_energy(q, v))
-                samples = [
-                    ControllerSample(
-                        controller=n, driving=(n == driver), force_desired=fd, force=c.force,
-                        tau=c.tau_applied, tau_lower=controllers[n].lower,
-                        tau_upper=controllers[n].upper, limits_hit=c.limits_hit.tolist(),
-                        status=c.status, iterations=c.iterations, solve_time_s=c.solve_time,
-                        fallback=c.fallback, damped=c.damped)
-                    for n, c in commands.items()
-                ]
-                rec.write_step(run, t, plant=plant_sample, links=links(q),
-                               joint_positions=q[jq], joint_velocities=v[jv],
-                               joint_efforts=tau_full[jv], controllers=samples)
-            q, v = plant.step(q, v, robot.full_torque(drive.tau_applied))
-            if not (np.isfinite(q).all() and np.isfinite(v).all()):
+                ps = plant_sample
+                ps.time_s, ps.q, ps.v, ps.ee_position, ps.target_position = t, q, v, p, target
+                ps.tracking_error = 0.0 if error != error else error
+                ps.momentum, ps.kinetic_energy = plant.momentum_and_energy(q, v)
+                for s, n in record:
+                    c = commands[n]
+                    s.force_desired, s.force, s.tau, s.limits_hit = fd, c.force, c.tau_applied, \
+                        c.limits_hit
+                    s.status, s.iterations, s.solve_time_s, s.fallback, s.damped = \
+                        c.status, c.iterations, c.solve_time, c.fallback, c.damped
+                rec.write_step(run, t, plant=ps, links=links(q), joint_positions=q[jq],
+                               joint_velocities=v[jv], joint_efforts=tau_full[jv],
+                               controllers=samples)
+            q, v = plant.step(q, v, tau_full)
+            # one dot product each; the exact test only when it fails (overflow of a finite state)
+            if not math.isfinite(q @ q + v @ v) and not (np.isfinite(q).all()
+                                                          and np.isfinite(v).all()):
                 raise WbcError(f"the simulation diverged at t = {t + dt:.4f} s (non-finite state); "
                                "reduce dt or the gains")
             if progress is not None and (i % progress_every == 0 or i == steps - 1):
@@ -591,6 +807,13 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
     if interrupted:
         raise RunInterrupted(metrics)
     return metrics
+
+
+def _index_or_slice(idx: list[int]) -> slice | np.ndarray:
+    """A slice when the indices are consecutive (a view instead of a gather), else an array."""
+    if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return np.array(idx, dtype=int)
 
 
 class RunInterrupted(KeyboardInterrupt):
