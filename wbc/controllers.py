@@ -14,10 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
-from .mappings import generalized_transpose_torques, ideal_torques
+from .mappings import generalized_transpose_torques, ideal_from_terms
 from .robot import Robot
 from .task import Task
 from .terms import TaskTerms
+
+_clock = time.perf_counter
+_NO_HIT = np.zeros(0, dtype=np.intp)
 
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the ideal mapping where X is rank deficient (singular configuration)."""
@@ -81,14 +84,20 @@ class Controller:
             return None
         if terms.v is v:  # the state's own velocity: M v_a is computed once for all controllers
             return -self.null_damping * terms.actuated_momentum
-        return -self.null_damping * (terms.actuated_inertia @ v[self.robot.actuated_dofs])
+        return -self.null_damping * terms.inertia_times(v[self.robot.actuated_dofs])
 
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
-        start = time.perf_counter()
+        start = _clock()
         tau, extra = self._torques(terms, v, force_desired)
-        elapsed = time.perf_counter() - start
-        applied = np.clip(tau, self.lower, self.upper)
-        hit = np.flatnonzero((tau >= self._upper_hit) | (tau <= self._lower_hit))
+        elapsed = _clock() - start
+        over = tau >= self._upper_hit
+        over |= tau <= self._lower_hit
+        if over.any():
+            hit = over.nonzero()[0]
+            applied = np.minimum(np.maximum(tau, self.lower), self.upper)
+        else:  # within [lower + tol, upper − tol]: saturation changes nothing
+            hit = _NO_HIT.copy()
+            applied = tau.copy()
         force = terms.produced_force(applied)
         return Command(self.name, tau, applied, force, hit, solve_time=elapsed, **extra)
 
@@ -115,14 +124,14 @@ class GeneralizedTransposeController(Controller):
                 f"tree; passive joints {list(robot.passive_joints)} are not. Remove it from the "
                 "scenario's controllers."
             )
+        self._zero_force = np.zeros(task.dim)
 
     def _torques(self, terms, v, force):
         tau = generalized_transpose_torques(self.robot, terms.q, self.task, force, terms=terms)
         tau0 = self.tau0(terms, v)
         if tau0 is not None:
             try:  # (Nᵏ)ᵀ Γ₀ is ideal_torques with zero force
-                tau = tau + ideal_torques(self.robot, terms.q, self.task, np.zeros(self.task.dim),
-                                          tau0, terms=terms)
+                tau = tau + ideal_from_terms(terms, self._zero_force, tau0)
             except RankDeficientError:
                 pass
         return tau, {}
@@ -134,12 +143,13 @@ class IdealController(Controller):
     name = "ideal"
 
     def _torques(self, terms, v, force):
+        if terms.robot is not self.robot or (terms.task is not self.task and terms.task != self.task):
+            raise InvalidInputError("terms were computed for another robot or task")
         tau0 = self.tau0(terms, v)
         try:
-            return ideal_torques(self.robot, terms.q, self.task, force, tau0, terms=terms), {}
+            return ideal_from_terms(terms, force, tau0), {}
         except RankDeficientError as exc:
-            tau = ideal_torques(self.robot, terms.q, self.task, force, tau0,
-                                damping=FALLBACK_DAMPING, terms=terms)
+            tau = ideal_from_terms(terms, force, tau0, FALLBACK_DAMPING)
             return tau, {"damped": True, "status": f"damped: rank {exc.rank} < {exc.required}"}
 
 

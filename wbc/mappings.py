@@ -34,7 +34,10 @@ With ``damping = λ > 0`` the inverse becomes the damped least-squares inverse D
 
 from __future__ import annotations
 
+from math import isfinite
+
 import numpy as np
+from scipy.linalg.lapack import dpotrs as _potrs
 
 from . import linalg
 from .exceptions import InvalidInputError
@@ -48,7 +51,7 @@ def _terms(robot: Robot, q, task: Task, terms: TaskTerms | None) -> TaskTerms:
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
     if terms is not None:
-        if terms.robot is not robot or terms.task != task:
+        if terms.robot is not robot or (terms.task is not task and terms.task != task):
             raise InvalidInputError("terms were computed for another robot or task")
         return terms
     return compute_terms(robot, q, task)
@@ -83,8 +86,9 @@ def generalized_transpose_torques(
         actuated coordinates in the velocity vector.
     """
     t = _terms(robot, q, task, terms)
-    force = as_vector(force, task.dim, "force")
-    tau = t.generalized_jacobian.T @ force
+    force = _finite(force, task.dim, "force")
+    t.generalized_jacobian  # noqa: B018  (raises where J* is undefined)
+    tau = t._jhat_t @ force
     if not np.isfinite(tau).all():  # finite input: an overflow; retry at unit scale
         with np.errstate(over="ignore", invalid="ignore"):
             scale = float(np.abs(force).max())
@@ -125,17 +129,35 @@ def ideal_torques(
             singular configuration) and ``damping`` is 0; it carries the rank and condition number.
     """
     t = _terms(robot, q, task, terms)
-    force = as_vector(force, task.dim, "force")
     damping = as_positive(damping, "damping", allow_zero=True)
     rcond = as_positive(rcond, "rcond")
     if rcond >= 1:
         raise InvalidInputError(f"rcond must be a relative threshold in (0, 1), got {rcond!r}")
+    return ideal_from_terms(t, force, tau0, damping, rcond)
+
+
+def ideal_from_terms(t: TaskTerms, force, tau0=None, damping: float = 0.0,
+                     rcond: float = DEFAULT_RCOND) -> np.ndarray:
+    """:func:`ideal_torques` on terms already computed (the controllers' per-step path).
+
+    ``damping`` and ``rcond`` are taken as valid numbers; ``force`` and ``tau0`` are checked
+    (shape, finite) as in :func:`ideal_torques`.
+
+    Raises:
+        RankDeficientError: X is rank deficient and ``damping`` is 0.
+        InvalidInputError: a bad force or Γ₀.
+    """
+    force = _finite(force, t.task.dim, "force")
     if tau0 is not None:
-        tau0 = as_vector(tau0, robot.num_actuated, "tau0")
+        tau0 = _finite(tau0, t.robot.num_actuated, "tau0")
     if damping == 0:
-        t.check_rank(rcond)
-    tau = _ideal(t, force, tau0, damping)
-    if not np.isfinite(tau).all():
+        lg, rc = t._gram
+        if lg is None or rc < rcond:
+            t.check_rank(rcond)  # raises, with the rank and condition number
+        tau = _ideal_exact(t, lg, force, tau0)
+    else:
+        tau = _ideal(t, force, tau0, damping)
+    if not isfinite(float(tau @ tau)) and not np.isfinite(tau).all():
         # the inputs are finite but an intermediate overflowed: the mapping is linear in
         # (F, Γ₀), so solve at unit scale and scale back
         with np.errstate(over="ignore", invalid="ignore"):
@@ -143,6 +165,35 @@ def ideal_torques(
                         0.0 if tau0 is None else float(np.abs(tau0).max(initial=0.0)))
             tau = _ideal(t, force / scale, None if tau0 is None else tau0 / scale, damping) * scale
         _check_overflow(tau, "the ideal torques", force=force, tau0=tau0)
+    return tau
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _finite(value, size: int, what: str) -> np.ndarray:
+    """``as_vector`` with a fast path for a finite float64 vector of the right shape (not copied:
+    the mappings do not modify their inputs)."""
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (size,) \
+            and np.isfinite(value).all():
+        return value
+    return as_vector(value, size, what)
+
+
+def _ideal_exact(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarray | None
+                 ) -> np.ndarray:
+    """Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀), G = Dᵀ D = Ĵ Y_a (L_G its Cholesky factor).
+
+    The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and Dᵀ L_M⁻¹ = Y_aᵀ, so
+    L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
+    """
+    xdd = t.inverse_task_inertia @ force  # desired task acceleration Λ⁻¹ F
+    if tau0 is not None:
+        xdd -= t._ya.T @ tau0
+    w, _ = _potrs(lg, xdd, lower=1)
+    tau = t._jhat_t @ w
+    if tau0 is not None:
+        tau += tau0
     return tau
 
 

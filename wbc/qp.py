@@ -386,7 +386,7 @@ class QPController:
             return self._invalid(start, force, np.zeros(k), None, [("q", bad_q), ("v", bad_v),
                                  ("force_desired", bad_f), ("tau0", bad_t)], q_ok=False)
         if terms is not None:
-            if terms.robot is not robot or terms.task != task:
+            if terms.robot is not robot or (terms.task is not task and terms.task != task):
                 raise InvalidInputError("terms were computed for another robot or task")
             t = terms
         else:

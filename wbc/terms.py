@@ -33,10 +33,14 @@ uses, and a second mapping at the same state reuses what the first computed.
 
 from __future__ import annotations
 
-from functools import cached_property
+from math import isfinite
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dpotrf as _potrf
+from scipy.linalg.lapack import dpotrs as _potrs
+from scipy.linalg.lapack import dtrcon as _trcon
+from scipy.linalg.lapack import dtrtrs as _trtrs
 
 from . import linalg
 from .exceptions import ModelError, RankDeficientError, UndefinedMappingError
@@ -47,6 +51,39 @@ DEFAULT_RCOND = 1e-7
 """Reciprocal condition number of X (in its mass-normalised form D) below which X = J̄ᵀSᵀ counts as
 rank deficient. The mapping solves with the Gram matrix DᵀD, whose condition number is the square
 of D's: beyond 1e7 the solve would lose every significant digit."""
+
+
+class cached_property:  # noqa: N801 - a drop-in for functools.cached_property
+    """Evaluated on first access and stored in the instance ``__dict__`` (a non-data descriptor, so
+    later reads are plain attribute lookups). ``functools.cached_property`` does the same but, on
+    Python 3.11, takes a lock on every first access: ~1 µs each, a dozen per control step."""
+
+    def __init__(self, fn):
+        self.fn, self.name, self.__doc__ = fn, fn.__name__, fn.__doc__
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
+
+
+def _task_index(robot: Robot, task: Task) -> tuple[int, slice | list[int]]:
+    """(frame id, rows of the 6-D frame Jacobian: a slice when contiguous), cached per robot."""
+    cache = robot.__dict__.get("_wbc_task_index")
+    if cache is None:
+        cache = robot.__dict__["_wbc_task_index"] = {}
+    key = (task.frame, task.rows)
+    hit = cache.get(key)
+    if hit is None:
+        frame = robot.frame_id(task.frame)
+        rows = list(task.rows)
+        sel = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else rows
+        hit = cache[key] = (frame, sel)
+    return hit
 
 
 class TaskTerms:
@@ -67,35 +104,53 @@ class TaskTerms:
         self.q = q
         self.v = v
         model, data = robot.model, robot.data
-        frame = robot.frame_id(task.frame)
-        A = pin.crba(model, data, q).copy()
-        A[robot._tril] = A.T[robot._tril]  # Pinocchio fills the upper triangle
-        J6 = np.asarray(pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED))
-        J6 = J6.reshape(6, model.nv)  # Pinocchio returns shape (6,) when nv = 1
-        self.mass_matrix: np.ndarray = A
-        """A, joint-space inertia (kg, kg·m, kg·m²), nv × nv."""
-        self.jacobian: np.ndarray = J6[list(task.rows), :]
+        frame, rows = _task_index(robot, task)
+        a = pin.crba(model, data, q)
+        if not a.flags.owndata:  # a view of data.M (older bindings): keep our own copy
+            a = a.copy()
+        # only the upper triangle of ``a`` is read (Pinocchio's CRBA fills the upper triangle;
+        # depending on the version the strictly lower part is mirrored or stale)
+        self._a_upper = a
+        J6 = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+        if J6.ndim == 1:  # Pinocchio returns shape (6,) when nv = 1
+            J6 = J6.reshape(6, model.nv)
+        self.jacobian: np.ndarray = J6[rows].copy() if type(rows) is slice else J6[rows]
         """J, task rows of the frame Jacobian in LOCAL_WORLD_ALIGNED, m × nv."""
         self.frame_placement: pin.SE3 = data.oMf[frame].copy()
         """World placement of the task frame at q."""
+        # a floating base (passive coordinates first) or a fixed base: everything is read off
+        # one Cholesky factor of A
+        self._fast = robot._contiguous or robot.passive_dofs.size == 0
+
+    @cached_property
+    def mass_matrix(self) -> np.ndarray:
+        """A, joint-space inertia (kg, kg·m, kg·m²), nv × nv, symmetric (from its upper triangle)."""
+        a = self._a_upper
+        full = np.triu(a)
+        full += np.triu(a, 1).T
+        return full
 
     # ---------------------------------------------------------------- factorisations
     @cached_property
     def cholesky(self) -> np.ndarray:
         """L, lower Cholesky factor of A (A = L Lᵀ)."""
-        try:
-            return linalg.cholesky_lower(self.mass_matrix)
-        except linalg.NotPositiveDefinite as exc:
+        # the transposed view is Fortran-ordered and holds A's upper triangle as its lower one
+        c, info = _potrf(self._a_upper.T, lower=1, clean=1)
+        if info != 0:
             raise ModelError(
                 "the joint-space inertia matrix is not positive definite at this configuration: "
                 "some joint moves no mass or inertia (give every moving link positive mass and "
                 "rotational inertia)"
-            ) from exc
+            )
+        return c
 
     @cached_property
     def _c_full(self) -> np.ndarray:
         """C = L⁻¹ Jᵀ, nv × m, from the full Cholesky factor (passive coordinates first)."""
-        return linalg.tri_solve(self.cholesky, self.jacobian.T, lower=True)
+        c, info = _trtrs(self.cholesky, self.jacobian.T, lower=1)
+        if info != 0:  # pragma: no cover - L has a positive diagonal
+            raise ModelError("singular Cholesky factor of the joint-space inertia")
+        return c
 
     @cached_property
     def _elimination(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -114,10 +169,8 @@ class TaskTerms:
             return None
         if robot._contiguous:
             nb = robot.passive_dofs.size
-            L, c = self.cholesky, self._c_full
-            z_a = L[nb:, :nb].T
-            z_j = c[:nb]
-            return self._passive_block_cholesky, z_a, z_j, self.actuated_inertia_cholesky @ c[nb:]
+            return (self._passive_block_cholesky, self.cholesky[nb:, :nb].T, self._c_full[:nb],
+                    self._jhat_t)
         A, J = self.mass_matrix, self.jacobian
         a, b = robot._index_a, robot._index_b
         l_b = self._passive_block_cholesky
@@ -126,6 +179,14 @@ class TaskTerms:
         z_a, z_j = z[:, :k], z[:, k:]
         jhat_t = J[:, a].T - z_a.T @ z_j
         return l_b, z_a, z_j, jhat_t
+
+    @cached_property
+    def _jhat_t(self) -> np.ndarray:
+        """Ĵᵀ = L_M D = (J_a − J_b A_bb⁻¹ A_ba)ᵀ, k × m (= (J*)ᵀ with the passive joints at the
+        root; Jᵀ for a fixed base). M Y_a = Ĵᵀ."""
+        if self._fast:
+            return self.actuated_inertia_cholesky @ self.actuated_task_map
+        return self._elimination[3]
 
     @cached_property
     def actuated_inertia(self) -> np.ndarray:
@@ -148,7 +209,7 @@ class TaskTerms:
             return self.cholesky
         if robot._contiguous:  # trailing block of the Cholesky factor of A
             nb = robot.passive_dofs.size
-            return np.ascontiguousarray(self.cholesky[nb:, nb:])
+            return np.asfortranarray(self.cholesky[nb:, nb:])
         try:
             return linalg.cholesky_lower(self.actuated_inertia)
         except linalg.NotPositiveDefinite as exc:  # pragma: no cover - A is PD, so is M
@@ -157,12 +218,10 @@ class TaskTerms:
     @cached_property
     def actuated_task_map(self) -> np.ndarray:
         """D = L_M⁻¹ Ĵᵀ = L_Mᵀ (A⁻¹Jᵀ)_a, k × m: X = Λ Dᵀ R with R = L_M⁻¹, ẍ = Dᵀ R Γ."""
-        robot = self.robot
-        if robot._contiguous:
-            return self._c_full[robot.passive_dofs.size:]
+        if self._fast:
+            return self._c_full[self.robot.passive_dofs.size:]
         elim = self._elimination
-        jhat_t = self.jacobian.T if elim is None else elim[3]
-        return linalg.tri_solve(self.actuated_inertia_cholesky, jhat_t, lower=True)
+        return linalg.tri_solve(self.actuated_inertia_cholesky, elim[3], lower=True)
 
     @cached_property
     def _dtd(self) -> np.ndarray:
@@ -175,26 +234,36 @@ class TaskTerms:
         d = self.actuated_task_map
         if d.shape[0] < d.shape[1]:
             return None, 0.0
-        try:
-            lg = linalg.cholesky_lower(self._dtd)
-        except linalg.NotPositiveDefinite:
+        lg, info = _potrf(self._dtd, lower=1, clean=1)
+        if info != 0:
             return None, 0.0
-        return lg, linalg.triangular_rcond(lg, lower=True)
+        rc, _ = _trcon(lg, norm="1", uplo="L")
+        return lg, float(rc)
 
     @cached_property
     def ainv_jt(self) -> np.ndarray:
         """Y = A⁻¹ Jᵀ, nv × m (by blocks: Y_a = M⁻¹ Ĵᵀ = L_M⁻ᵀ D, Y_b = L_b⁻ᵀ (Z_j − Z_a Y_a))."""
-        elim = self._elimination
-        if elim is None:
-            return linalg.tri_solve(self.cholesky, self.actuated_task_map, lower=True, trans=True)
+        if self._fast:  # Y = L⁻ᵀ (L⁻¹ Jᵀ)
+            y, info = _trtrs(self.cholesky, self._c_full, lower=1, trans=1)
+            if info != 0:  # pragma: no cover - L has a positive diagonal
+                raise ModelError("singular Cholesky factor of the joint-space inertia")
+            return y
         robot = self.robot
-        l_b, z_a, z_j, _ = elim
+        l_b, z_a, z_j, _ = self._elimination
         y = np.empty((robot.nv, self.task.dim))
-        y_a = linalg.tri_solve(self.actuated_inertia_cholesky, self.actuated_task_map, lower=True,
-                               trans=True)
+        y_a = self._ya
         y[robot._index_a] = y_a
         y[robot._index_b] = linalg.tri_solve(l_b, z_j - z_a @ y_a, lower=True, trans=True)
         return y
+
+    @cached_property
+    def _ya(self) -> np.ndarray:
+        """Y_a = (A⁻¹ Jᵀ)_a = L_M⁻ᵀ D, k × m: the task acceleration of actuated torques Γ is
+        Y_aᵀ Γ, and X = Λ Y_aᵀ."""
+        if self._fast:
+            return self.ainv_jt[self.robot.passive_dofs.size:]
+        return linalg.tri_solve(self.actuated_inertia_cholesky, self.actuated_task_map, lower=True,
+                                trans=True)
 
     @property
     def gram_cholesky(self) -> tuple[np.ndarray | None, float]:
@@ -209,11 +278,21 @@ class TaskTerms:
 
         The split is the one of Eq. 34: DᵀD = J A⁻¹ N_mᵀ Jᵀ and Z_jᵀ Z_j = J_b A_bb⁻¹ J_bᵀ ⪰ 0.
         """
-        elim = self._elimination
-        if elim is None:
-            return self._dtd
-        z_j = elim[2]
+        if self._fast:  # (L⁻¹Jᵀ)ᵀ (L⁻¹Jᵀ), the same sum
+            c = self._c_full
+            return c.T @ c
+        z_j = self._elimination[2]
         return self._dtd + z_j.T @ z_j
+
+    @cached_property
+    def _lambda_inv_factor(self) -> np.ndarray | None:
+        """Lower Cholesky factor of Λ⁻¹, None when J A⁻¹ Jᵀ is singular or its factor's rcond is
+        below DEFAULT_RCOND (Λ does not exist numerically)."""
+        c, info = _potrf(self.inverse_task_inertia, lower=1, clean=1)
+        if info != 0:
+            return None
+        rc, _ = _trcon(c, norm="1", uplo="L")
+        return c if rc >= DEFAULT_RCOND else None
 
     @cached_property
     def task_inertia(self) -> np.ndarray:
@@ -223,16 +302,13 @@ class TaskTerms:
             RankDeficientError: J is rank deficient (a kinematic singularity of the whole robot).
         """
         m = self.task.dim
-        try:
-            factor = linalg.cholesky_lower(self.inverse_task_inertia)
-            if linalg.triangular_rcond(factor, lower=True) < DEFAULT_RCOND:
-                raise linalg.NotPositiveDefinite("ill-conditioned")
-            lam = linalg.cho_solve(factor, np.eye(m))
-        except linalg.NotPositiveDefinite:
+        factor = self._lambda_inv_factor
+        if factor is None:
             # singular values of L⁻¹Jᵀ are the square roots of the eigenvalues of J A⁻¹ Jᵀ
             s = np.sqrt(np.clip(np.linalg.eigvalsh(self.inverse_task_inertia), 0, None))[::-1]
             rank = int((s > 1e-8 * s.max()).sum()) if s.size and s.max() > 0 else 0
-            raise RankDeficientError(min(rank, m - 1), m, _cond(s, m), what="J A⁻¹ Jᵀ") from None
+            raise RankDeficientError(min(rank, m - 1), m, _cond(s, m), what="J A⁻¹ Jᵀ")
+        lam = linalg.cho_solve(factor, np.eye(m))
         return 0.5 * (lam + lam.T)
 
     @cached_property
@@ -250,20 +326,18 @@ class TaskTerms:
     @cached_property
     def torque_to_force(self) -> np.ndarray:
         """X = J̄ᵀ Sᵀ = Λ (A⁻¹Jᵀ)_aᵀ, m × k: end-effector force produced by actuated torques, Eq. 23."""
-        y_a = linalg.tri_solve(self.actuated_inertia_cholesky, self.actuated_task_map, lower=True,
-                               trans=True)
-        return self.task_inertia @ y_a.T
+        return self.task_inertia @ self._ya.T
 
     def produced_force(self, tau: np.ndarray) -> np.ndarray:
-        """F = X Γ (Eq. 23); at a singularity of J itself (Λ does not exist) the force by the
-        pseudo-inverse, F = (J A⁻¹ Jᵀ)⁺ (A⁻¹Jᵀ)_aᵀ Γ: the least-norm force that explains the
-        task acceleration the torques cause."""
-        try:
-            return self.torque_to_force @ tau
-        except RankDeficientError:
-            y_a = linalg.tri_solve(self.actuated_inertia_cholesky, self.actuated_task_map,
-                                   lower=True, trans=True)
-            return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ (y_a.T @ tau)
+        """F = X Γ (Eq. 23), by a solve with Λ⁻¹; at a singularity of J itself (Λ does not exist)
+        the force by the pseudo-inverse, F = (J A⁻¹ Jᵀ)⁺ (A⁻¹Jᵀ)_aᵀ Γ: the least-norm force that
+        explains the task acceleration the torques cause."""
+        factor = self._lambda_inv_factor
+        xdd = self._ya.T @ tau
+        if factor is not None:
+            f, _ = _potrs(factor, xdd, lower=1)
+            return f
+        return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ xdd
 
     @cached_property
     def momentum_projector(self) -> np.ndarray:
@@ -327,7 +401,7 @@ class TaskTerms:
                 f"joint(s) {offending} whose parent is an actuated joint. Use ideal_torques, which "
                 "is defined for any set of passive joints."
             )
-        return self._elimination[3].T.copy()
+        return self._jhat_t.T.copy()
 
     # ---------------------------------------------------------------- rank
     def check_rank(self, rcond: float = DEFAULT_RCOND) -> None:
@@ -360,7 +434,16 @@ class TaskTerms:
         shared by every controller's null-space damping at this state."""
         if self.v is None:
             return np.zeros(self.robot.num_actuated)
-        return self.actuated_inertia @ self.v[self.robot.actuated_dofs]
+        return self.inertia_times(self.v[self.robot._index_a])
+
+    def inertia_times(self, v_a: np.ndarray) -> np.ndarray:
+        """M v_a for actuated velocities (or rates) v_a (k), through L_M (M = L_M L_Mᵀ) unless M
+        is already formed."""
+        m = self.__dict__.get("actuated_inertia")
+        if m is not None:
+            return m @ v_a
+        lm = self.actuated_inertia_cholesky
+        return lm @ (lm.T @ v_a)
 
     @cached_property
     def nonlinear_effects(self) -> np.ndarray:
@@ -396,13 +479,33 @@ def compute_terms(
         from .exceptions import InvalidInputError
 
         raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
-    q = robot.check_configuration(q)
-    v = None if v is None else robot.check_velocity(v)
+    q = _valid_configuration(robot, q)
+    if v is not None:
+        if type(v) is np.ndarray and v.dtype == _F64 and v.shape == (robot.nv,) \
+                and isfinite(v @ v):
+            v = v.copy()
+        else:
+            v = robot.check_velocity(v)
     key = (q.tobytes(), None if v is None else v.tobytes(), task)
     cached = getattr(robot, "_terms_cache", None)
     if cached is not None and cached[0] == key:
         return cached[1]
-    robot.frame_id(task.frame)  # clear error before any computation
+    _task_index(robot, task)  # clear error (unknown frame) before any computation
     terms = TaskTerms(robot, q, task, v)
     robot._terms_cache = (key, terms)
     return terms
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _valid_configuration(robot: Robot, q) -> np.ndarray:
+    """``robot.check_configuration(q)`` with a fast path for a finite float64 vector of unit
+    quaternions (q·q is finite only when every entry is; any doubt goes the full way)."""
+    if type(q) is np.ndarray and q.dtype == _F64 and q.shape == (robot.nq,) and isfinite(q @ q):
+        for iq, _ in robot._quaternions:
+            quat = q[iq:iq + 4]
+            if abs(float(quat @ quat) - 1.0) > 2e-6:
+                return robot.check_configuration(q)  # raises with the message
+        return q.copy()
+    return robot.check_configuration(q)
