@@ -1,0 +1,638 @@
+"""The QP with contact forces: actuated torques under torque limits, friction cones and CoP limits.
+
+The problem
+-----------
+Decision variables of the whole-body problem: q̈ (nv), Γ (k) and the contact forces λ (n_c), with
+the dynamics and contact equalities (C1)–(C2) of :mod:`wbc.contact_terms`. When the stacked contact
+Jacobian J_c has full row rank (checked: else ``RedundantContactsError``) those equalities have
+exactly one solution (q̈, λ) for every Γ — λ(Γ) = λ₀ − K Γ (C3) and q̈(Γ) (C4) — so both are
+eliminated exactly and the QP is solved in Γ alone (k variables; the answer is that of the dense
+(q̈, Γ, λ) problem)::
+
+    minimise    ‖X_c (Γ − Γ_h) − F_d‖²_{Λ_t⁻¹}  +  ε (Γ − Γ_h − Γ₀)ᵀ H₂ (Γ − Γ_h − Γ₀)      (Q1)
+    subject to  τ_min ≤ Γ ≤ τ_max                                   (torque limits, a box)
+                C (λ₀ − K Γ) ≥ b                                    (contact cones, C Λ ≥ b)
+
+(with ``hold=False`` Γ_h is taken as 0). X_c = Λ_t J A_c⁻¹ Sᵀ is the force the torques produce at
+the task frame with the contacts held (C6) and Λ_t⁻¹ = J A_c⁻¹ Jᵀ the metric of the free-floating
+QP (:mod:`wbc.qp`) with A⁻¹ → A_c⁻¹: ‖·‖_{Λ_t⁻¹} is the task-acceleration error weighted by the
+task inertia. (C, b) = :func:`wbc.contacts.stacked_cone` (unilateral normal force ≥
+``min_normal_force``, the inscribed friction pyramid, the CoP rectangle of surface contacts; a grasp
+has none), rows scaled to N by :func:`wbc.contacts.cone_row_scale`.
+
+H₂ = Φ − X_cᵀ (X_c M X_cᵀ)⁻¹ X_c (Φ = M⁻¹ = S A⁻¹ Sᵀ, the free-floating actuated inverse inertia) is
+the Φ-metric projector onto the null space of X_c (positive semi-definite, rank k − m). Both terms
+of (Q1) vanish at the contact ideal torques Γ* of (C11) (:mod:`wbc.contact_mappings`): for every
+ε > 0 Γ* is the unconstrained minimiser. So when Γ* is within the limits and the cones (to 1e-9
+relative) it is returned as it is (``solver_status="skipped"``): then the QP equals the contact
+ideal exactly. Only when something binds is the solver run: the internal-force torques (the null
+space of B, which change λ but not q̈ or the force) are then what the QP uses first to bring λ into
+the cones, at the price of the ε-weighted secondary term only.
+
+Matrices: with C = U_C R_C (thin QR, :mod:`wbc.contact_terms`) ‖X_c Γ' − F‖_{Λ_t⁻¹} = ‖P Γ' − R_C F‖,
+P = U_Cᵀ B (m × k); H₂ = Φ − V Vᵀ with V = L_M⁻ᵀ E (E an orthonormal basis of the range of D_c, from
+a QR of D_c, or its leading singular vectors when D_c is rank deficient); ε = ``secondary_weight``
+· trace(D_c Λ_t D_cᵀ) (the primary's scale in y = L_M⁻¹ Γ, whose eigenvalues are in [0, 1]), as in
+:mod:`wbc.qp`. In ½ Γᵀ H Γ + gᵀ Γ form: H = Pᵀ P + ε H₂ (positive definite),
+g = −Pᵀ (R_C F_d + P Γ_h) − ε H₂ (Γ_h + Γ₀).
+
+Solver
+------
+One persistent ProxSuite dense QP (``proxsuite.proxqp.dense.QP(k, 0, n_cone, box_constraints=True)``),
+``init`` once and ``update`` at every later step, warm-started (``InitialGuess.WARM_START``,
+``solve(x0, None, None)``) with the contact ideal torques clipped into the box. The problem is
+Jacobi-scaled (Γ = c · d ∘ z, d_i = H_ii^{-1/2}, c the magnitude of the warm start; cone rows then
+normalised to unit norm) so that ProxSuite sees a unit-diagonal Hessian and O(1) variables; its
+tolerance is ``eps_abs=1e-9`` on that scaled problem. The answer is then polished: the equality-
+constrained QP on the active set read off ProxSuite's multipliers is solved exactly (one KKT
+system), rows with a wrong-sign multiplier dropped and violated rows added until the KKT conditions
+hold (primal and dual feasible, stationary; ``ContactSolution.polished``); else ProxSuite's answer
+is kept.
+
+Failures never give NaN torques
+-------------------------------
+Wrong shapes raise :class:`~wbc.exceptions.InvalidInputError` (a programming error). Non-finite
+q, v, force or Γ₀ (a sensor glitch): ``status="invalid_input"``, ``fallback=True`` (zero torques
+for a non-finite q; else the fallback torques computed with the bad entries taken as 0). An
+infeasible problem (the cones and the torque limits cannot hold together: the robot would slip,
+tip or fall), an unconverged or failing solver: ``fallback=True``, ``status`` one of
+``"infeasible"``, ``"max_iter"``, ``"solver_error"``, and the fallback torques: Γ_h + α (Γ* − Γ_h)
+with the largest α ∈ [0, 1] within the box when Γ_h itself is (the holding kept, the force part
+reduced), else Γ* scaled uniformly into the box. They may violate the cones: ``cone_margin`` < 0
+says by how much. Redundant contacts, or a task direction the contacts hold still, give
+``status="solver_error"`` with the holding torques (or zero) clipped into the box.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from . import linalg
+from . import solution as _st
+from .contact_mappings import force_torques
+from .contact_terms import ContactTerms, RedundantContactsError, TaskBlockedError, compute_contact_terms
+from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
+from .exceptions import InvalidInputError, RankDeficientError
+from .robot import Robot, parse_torque_limits
+from .task import Task
+from .terms import DEFAULT_RCOND
+
+DEFAULT_SECONDARY_WEIGHT = 1e-8
+"""ε of the null-space secondary term, relative to the primary's scale (as :mod:`wbc.qp`)."""
+
+DEFAULT_DAMPING = 1e-3
+"""Damping of the contact ideal torques used as warm start / fallback when X_c is rank deficient."""
+
+SKIPPED = "skipped"
+"""``ContactSolution.solver_status`` when the contact ideal torques satisfy every constraint."""
+
+FEASIBILITY_TOL = 1e-9
+"""Relative tolerance of the constraint checks (box: of the largest finite limit; cones: of the
+largest contact-force component, N)."""
+
+_PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
+
+
+class ContactSolution:
+    """Actuated torques of one contact-QP step and what they do.
+
+    Attributes:
+        tau: actuated torques Γ (k; N or N·m), always finite; within the torque limits.
+        contact_forces: stacked λ(Γ) = λ₀ − K Γ of these torques (n_c; N, N·m; contact frames);
+            NaN when the configuration was not finite or the contacts redundant.
+        force: the task force of the torques: X_c (Γ − Γ_h) with ``hold=True`` (the force beyond
+            holding — what ``force_desired`` asks for), X_c Γ with ``hold=False`` (m; N or N·m).
+        force_desired: the force asked for, as given.
+        status: a :mod:`wbc.solution` status: ``"solved"``, ``"infeasible"`` (cones and limits
+            cannot hold together), ``"max_iter"``, ``"invalid_input"``, ``"solver_error"``.
+        solver_status: ProxSuite's status name, ``"skipped"`` (the contact ideal satisfies every
+            constraint; the solver was not run) or ``"not_run"``.
+        iterations: ProxSuite's iterations (0 when not run).
+        solve_time: wall time of the ProxSuite solve, s.
+        fallback: True when ``tau`` is not the QP optimum but the fallback (module doc).
+        active_limits: indices of the torques at a limit (1e-9 relative).
+        cone_margin: min over the cone rows of C λ − b (N; CoP rows scaled by 1/half-size): ≥ 0
+            (to rounding) inside every cone, negative by how much the worst row is violated; +inf
+            without any cone row.
+        active_cones: indices of the cone rows that bind (C λ − b ≤ 1e-9 relative).
+        holding_residual: ``ContactTerms.holding_residual`` (√kg·m/s²; > 0: cannot be held).
+        damped: X_c was rank deficient; the warm start / fallback used the damped ideal.
+        polished: the ProxSuite answer was refined to the exact optimum of its active set.
+        message: one human-readable line on what happened.
+        total_time: wall time of the whole ``solve`` (terms included), s.
+    """
+
+    __slots__ = ("tau", "contact_forces", "force", "force_desired", "status", "solver_status",
+                 "iterations", "solve_time", "fallback", "active_limits", "cone_margin",
+                 "active_cones", "holding_residual", "damped", "polished", "message", "total_time",
+                 "contacts")
+
+    def __init__(self, **kw):
+        self.solver_status = "not_run"
+        self.iterations = 0
+        self.solve_time = 0.0
+        self.fallback = False
+        self.active_limits = np.zeros(0, dtype=int)
+        self.active_cones = np.zeros(0, dtype=int)
+        self.cone_margin = float("inf")
+        self.holding_residual = 0.0
+        self.damped = False
+        self.polished = False
+        self.message = ""
+        self.total_time = 0.0
+        self.contacts = ()
+        for key, value in kw.items():
+            setattr(self, key, value)
+
+    def __repr__(self) -> str:
+        fields = ("tau", "contact_forces", "force", "force_desired", "status", "solver_status",
+                  "iterations", "fallback", "cone_margin", "message")
+        return f"ContactSolution({', '.join(f'{n}={getattr(self, n)!r}' for n in fields)})"
+
+    @property
+    def success(self) -> bool:
+        """True when ``tau`` is the QP optimum (``status == "solved"`` and no fallback)."""
+        return self.status == _st.SOLVED and not self.fallback
+
+    @property
+    def force_error(self) -> float:
+        """‖force − force_desired‖ (N or N·m)."""
+        return float(np.linalg.norm(self.force - self.force_desired))
+
+    def forces_by_contact(self) -> dict[str, np.ndarray]:
+        """The contact forces per contact frame (3 or 6 components each)."""
+        return {c.frame: f for c, f in zip(self.contacts, split_forces(self.contacts, self.contact_forces),
+                                           strict=True)}
+
+
+class ContactQPMatrices:
+    """The unscaled QP (Q1) of one state: ½ Γᵀ H Γ + gᵀ Γ, G Γ ≤ u, lower ≤ Γ ≤ upper.
+
+    Attributes: ``H`` (k × k), ``g`` (k), ``G`` (rows × k, cone rows in N), ``u`` (rows),
+    ``lower``/``upper`` (k), ``eps`` (the absolute ε), ``ideal`` (Γ*, the unconstrained minimiser),
+    ``offset`` (the constant that makes :meth:`objective` the value of (Q1)).
+    """
+
+    __slots__ = ("H", "g", "G", "u", "lower", "upper", "eps", "ideal", "offset")
+
+    def __init__(self, H, g, G, u, lower, upper, eps, ideal, offset):
+        self.H, self.g, self.G, self.u = H, g, G, u
+        self.lower, self.upper, self.eps, self.ideal, self.offset = lower, upper, eps, ideal, offset
+
+    def objective(self, tau) -> float:
+        """The value of (Q1) at Γ (½ of it: ½ Γᵀ H Γ + gᵀ Γ + offset)."""
+        tau = np.asarray(tau, dtype=float)
+        return float(0.5 * tau @ self.H @ tau + self.g @ tau + self.offset)
+
+    def violation(self, tau) -> float:
+        """Largest violation of the box (N or N·m) and of the cone rows (N), ≥ 0."""
+        tau = np.asarray(tau, dtype=float)
+        box = max(float((self.lower - tau).max(initial=0.0)), float((tau - self.upper).max(initial=0.0)))
+        cone = float((self.G @ tau - self.u).max(initial=0.0)) if self.G.size else 0.0
+        return max(box, cone, 0.0)
+
+
+class ContactQPController:
+    """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
+
+    Build once per robot, task and contact set; call :meth:`solve` every control step (one
+    persistent ProxSuite problem is kept between steps).
+
+    Args:
+        robot: the robot.
+        task: the force task.
+        contacts: the contacts held (a :class:`~wbc.contacts.Contact` or a sequence of them).
+        torque_limits: None (the robot's limits, read at each step), a k-vector of symmetric
+            limits or a ``(lower, upper)`` pair (N or N·m; ``lower ≤ 0 ≤ upper``; inf allowed).
+        hold: add the holding torques Γ_h; the force asked for is then the force beyond holding.
+        secondary_weight: ε relative to the primary's scale (> 0; default 1e-8).
+        damping: damping of the ideal torques (warm start/fallback) when X_c is rank deficient.
+        rcond: rank threshold of X_c.
+        polish: refine ProxSuite's answer on its active set (default True).
+        **proxsuite_settings: ProxSuite ``QP.settings`` attributes (on the scaled problem),
+            e.g. ``eps_abs=1e-10, max_iter=200``; defaults eps_abs=1e-9, eps_rel=0,
+            max_iter=10000.
+
+    Raises:
+        InvalidInputError: bad robot, task, contacts, limits, weights or an unknown setting.
+    """
+
+    def __init__(self, robot: Robot, task: Task, contacts, torque_limits=None, *, hold: bool = True,
+                 secondary_weight: float = DEFAULT_SECONDARY_WEIGHT, damping: float = DEFAULT_DAMPING,
+                 rcond: float = DEFAULT_RCOND, polish: bool = True, **proxsuite_settings):
+        if not isinstance(robot, Robot):
+            raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
+        if not isinstance(task, Task):
+            raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
+        robot.frame_id(task.frame)
+        self.robot, self.task = robot, task
+        self.contacts = as_contacts(contacts)
+        for c in self.contacts:
+            robot.frame_id(c.frame)
+        self._limits = None
+        if torque_limits is not None:
+            self._limits = parse_torque_limits(torque_limits, robot.num_actuated)
+        for name, value in (("secondary_weight", secondary_weight), ("damping", damping),
+                            ("rcond", rcond)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                    or not np.isfinite(value) or value <= 0:
+                raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
+        self.hold = bool(hold)
+        self.secondary_weight = float(secondary_weight)
+        self.damping = float(damping)
+        self.rcond = float(rcond)
+        self.polish = bool(polish)
+        import proxsuite
+
+        self._proxqp = proxsuite.proxqp
+        probe = self._proxqp.dense.QP(1, 0, 0, True).settings
+        for key in proxsuite_settings:
+            if key == "initial_guess" or key.startswith("_") or not hasattr(probe, key):
+                valid = sorted(a for a in dir(probe) if not a.startswith("_") and a != "initial_guess")
+                raise InvalidInputError(f"unknown or managed ProxSuite setting {key!r}; valid "
+                                        f"settings: {', '.join(valid)}")
+        self._settings = {**_PROXSUITE_DEFAULTS, **proxsuite_settings}
+        cmat, lower = stacked_cone(self.contacts)
+        scale = cone_row_scale(self.contacts)
+        self._cone = (cmat * scale[:, None], lower * scale)
+        self._qp = None
+
+    @property
+    def torque_lower(self) -> np.ndarray:
+        """Lower torque limits in use (k; N or N·m)."""
+        return self._limits[0] if self._limits is not None else self.robot.torque_lower
+
+    @property
+    def torque_upper(self) -> np.ndarray:
+        """Upper torque limits in use (k; N or N·m)."""
+        return self._limits[1] if self._limits is not None else self.robot.torque_upper
+
+    def reset(self) -> None:
+        """Forget the persistent ProxSuite problem (re-initialised at the next solve)."""
+        self._qp = None
+
+    # ------------------------------------------------------------------ the problem
+    def matrices(self, ct: ContactTerms, force, tau0=None) -> ContactQPMatrices:
+        """The unscaled QP (Q1) at the state of ``ct`` (for inspection and independent checks).
+
+        Raises:
+            TaskBlockedError: Λ_t does not exist; RankDeficientError is not raised (the damped
+                ideal is used as Γ* when X_c is rank deficient).
+        """
+        force = np.asarray(force, dtype=float)
+        ideal, _ = self._ideal(ct, force, tau0)
+        return self._matrices(ct, force, tau0, ideal)
+
+    def _ideal(self, ct: ContactTerms, force, tau0) -> tuple[np.ndarray, bool]:
+        try:
+            tau = force_torques(ct, force, tau0, rcond=self.rcond)
+            damped = False
+        except TaskBlockedError:
+            raise
+        except RankDeficientError:
+            tau = force_torques(ct, force, tau0, damping=self.damping)
+            damped = True
+        if self.hold:
+            tau = tau + ct._holding[0]
+        return tau, damped
+
+    def _matrices(self, ct: ContactTerms, force, tau0, ideal) -> ContactQPMatrices:
+        t = ct.terms
+        k = self.robot.num_actuated
+        u_c, r_c, _ = ct._task_qr
+        b = ct.constrained_actuation
+        P = u_c.T @ b
+        hold = ct._holding[0] if self.hold else np.zeros(k)
+        target = r_c @ force + P @ hold
+        # V = L_M⁻ᵀ E, E an orthonormal basis of the range of D_c
+        d = ct.actuated_task_map
+        m = d.shape[1]
+        uu, s, _ = np.linalg.svd(d, full_matrices=False)
+        rank = int((s > self.rcond * s[0]).sum()) if s.size and s[0] > 0 else 0
+        lm = t.actuated_inertia_cholesky
+        V = linalg.tri_solve(lm, uu[:, :rank], lower=True, trans=True) if rank else np.zeros((k, 0))
+        H2 = t.actuated_inverse_inertia - V @ V.T
+        H2 = 0.5 * (H2 + H2.T)
+        trace = float(np.sum(ct.normalised_singular_values ** 2)) if m else 1.0
+        eps = self.secondary_weight * (trace if trace > 0 else 1.0)
+        H = P.T @ P + eps * H2
+        H = 0.5 * (H + H.T)
+        ref = hold + (tau0 if tau0 is not None else 0.0)
+        g = -(P.T @ target) - eps * (H2 @ ref)
+        offset = 0.5 * float(target @ target) + 0.5 * eps * float(ref @ H2 @ ref)
+        cmat, lower_c = self._cone
+        if cmat.shape[0]:
+            G = cmat @ ct.contact_force_map
+            u = cmat @ ct.contact_force_bias - lower_c
+        else:
+            G, u = np.zeros((0, k)), np.zeros(0)
+        return ContactQPMatrices(H, g, G, u, self.torque_lower, self.torque_upper, eps, ideal, offset)
+
+    # ------------------------------------------------------------------ the control step
+    def solve(self, q, v, force, tau0=None, *, terms: ContactTerms | None = None) -> ContactSolution:
+        """Actuated torques for one control step (module doc).
+
+        Args:
+            q: configuration (nq).
+            v: velocity (nv; m/s, rad/s) or None for zero: enters λ₀ (Coriolis, J̇_c v) and Γ_h.
+            force: desired task force F_d (m; N or N·m) — beyond holding when ``hold=True``.
+            tau0: secondary torque Γ₀ (k; N or N·m), e.g. a posture spring; default zero.
+            terms: the :class:`~wbc.contact_terms.ContactTerms` at (q, v) if already computed.
+
+        Returns:
+            A :class:`ContactSolution` (always finite torques within the limits).
+
+        Raises:
+            InvalidInputError: wrong shapes or types, terms for another robot/task/contacts.
+        """
+        start = time.perf_counter()
+        robot, task = self.robot, self.task
+        k, m = robot.num_actuated, task.dim
+        q, bad_q = _vector(q, robot.nq, "q (configuration)")
+        v, bad_v = (np.zeros(robot.nv), []) if v is None else _vector(v, robot.nv, "v (velocity)")
+        force, bad_f = _vector(force, m, "force")
+        tau0, bad_t = (None, []) if tau0 is None else _vector(tau0, k, "tau0")
+        if terms is not None and (not isinstance(terms, ContactTerms) or terms.robot is not robot
+                                  or terms.task != task or terms.contacts != self.contacts):
+            raise InvalidInputError("terms were computed for another robot, task or contacts")
+        lower, upper = self.torque_lower, self.torque_upper
+        nc = sum(c.dim for c in self.contacts)
+        if bad_q:
+            tau = np.clip(np.zeros(k), lower, upper)
+            return self._done(start, tau=tau, contact_forces=np.full(nc, np.nan),
+                              force=np.full(m, np.nan), force_desired=force.copy(),
+                              status=_st.INVALID_INPUT, fallback=True,
+                              message=_bad_message([("q", bad_q), ("v", bad_v), ("force", bad_f),
+                                                    ("tau0", bad_t)]) + "; fallback: zero torques")
+        bad = [("v", bad_v), ("force", bad_f), ("tau0", bad_t)]
+        if bad_v or bad_f or bad_t:
+            v = np.where(np.isfinite(v), v, 0.0)
+            force = np.where(np.isfinite(force), force, 0.0)
+            tau0 = None if tau0 is None else np.where(np.isfinite(tau0), tau0, 0.0)
+        force_in = force.copy()
+        try:
+            ct = terms if terms is not None else compute_contact_terms(robot, q, task, self.contacts, v)
+            ideal, damped = self._ideal(ct, force, tau0)
+        except (RedundantContactsError, TaskBlockedError) as exc:
+            ct = terms if terms is not None and not isinstance(exc, RedundantContactsError) else None
+            return self._degenerate(start, ct, force_in, exc)
+        if not np.isfinite(ideal).all():  # pragma: no cover - force_torques rescales
+            ideal = np.zeros(k)
+        if bad_v or bad_f or bad_t:
+            tau = self._fallback_torques(ct, ideal, lower, upper)
+            return self._finish(start, ct, tau, force_in, status=_st.INVALID_INPUT, fallback=True,
+                                damped=damped, message=_bad_message(bad) + "; fallback torques "
+                                "(non-finite entries taken as 0; module doc)")
+        lam = ct.contact_forces(ideal)
+        cmat, lower_c = self._cone
+        tol = FEASIBILITY_TOL * max(1.0, float(np.abs(lam).max(initial=0.0)))
+        cone_ok = not cmat.shape[0] or float((cmat @ lam - lower_c).min()) >= -tol
+        if not damped and cone_ok and (ideal <= upper).all() and (ideal >= lower).all():
+            return self._finish(start, ct, ideal, force_in, status=_st.SOLVED, solver_status=SKIPPED,
+                                lam=lam, message="the contact ideal torques satisfy the limits and "
+                                "the cones: they are the QP optimum (solver not run)")
+        mats = self._matrices(ct, force, tau0, ideal)
+        tau, status, solver_status, iters, elapsed, polished, message = self._run(mats, ideal)
+        if status != _st.SOLVED:
+            tau = self._fallback_torques(ct, ideal, lower, upper)
+            return self._finish(start, ct, tau, force_in, status=status, solver_status=solver_status,
+                                iterations=iters, solve_time=elapsed, fallback=True, damped=damped,
+                                message=message + "; fallback torques (module doc)")
+        if damped:
+            message = (message + "; " if message else "") + "X_c is rank deficient: best effort"
+        return self._finish(start, ct, tau, force_in, status=_st.SOLVED, solver_status=solver_status,
+                            iterations=iters, solve_time=elapsed, damped=damped, polished=polished,
+                            message=message)
+
+    # ------------------------------------------------------------------ ProxSuite
+    def _run(self, mats: ContactQPMatrices, ideal: np.ndarray):
+        proxqp = self._proxqp
+        H, g, G, u, lower, upper = mats.H, mats.g, mats.G, mats.u, mats.lower, mats.upper
+        k = g.size
+        d = 1.0 / np.sqrt(np.maximum(H.diagonal(), 1e-300))
+        x0 = np.minimum(np.maximum(ideal, lower), upper)
+        c = float(np.abs(x0 / d).max(initial=0.0))
+        if not 0.0 < c < np.inf:
+            c = 1.0
+        sd = c * d
+        Hs = H * d * d[:, None]
+        gs = g * d / c
+        lb, ub = lower / sd, upper / sd
+        n_in = G.shape[0]
+        if n_in:
+            Gs = G * sd
+            norms = np.linalg.norm(Gs, axis=1)
+            norms[norms == 0.0] = 1.0
+            Gs /= norms[:, None]
+            us = u / norms
+            ls = np.full(n_in, -np.inf)
+        else:
+            Gs = us = ls = None
+        qp = self._qp
+        try:
+            if qp is None or qp.model.dim != k or qp.model.n_in != n_in:
+                qp = proxqp.dense.QP(k, 0, n_in, True)
+                for key, value in self._settings.items():
+                    setattr(qp.settings, key, value)
+                qp.settings.initial_guess = proxqp.InitialGuess.WARM_START
+                qp.init(Hs, gs, None, None, Gs, ls, us, lb, ub)
+                self._qp = qp
+            else:
+                qp.update(Hs, gs, None, None, Gs, ls, us, lb, ub)
+            t0 = time.perf_counter()
+            qp.solve(x0 / sd, None, None)
+            elapsed = time.perf_counter() - t0
+        except (ValueError, RuntimeError, ArithmeticError, TypeError) as exc:
+            self.reset()
+            return None, _st.SOLVER_ERROR, f"raised {type(exc).__name__}", 0, 0.0, False, \
+                f"ProxSuite raised {type(exc).__name__}: {exc}"
+        res = qp.results
+        out = res.info.status
+        name = out.name if hasattr(out, "name") else str(out)
+        iters = int(res.info.iter)
+        if out == proxqp.QPSolverOutput.PROXQP_SOLVED:
+            status, message = _st.SOLVED, ""
+        elif out == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
+            status = _st.MAX_ITER
+            message = f"ProxSuite reached max_iter={qp.settings.max_iter} without converging"
+        elif out in (proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE,
+                     proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE):
+            status = _st.INFEASIBLE
+            message = ("infeasible: the contact cones and the torque limits cannot hold together "
+                       "(the robot would slip, tip or fall)")
+        else:
+            status, message = _st.SOLVER_ERROR, f"ProxSuite returned {name}"
+        if status != _st.SOLVED:
+            self.reset()
+            return None, status, name, iters, elapsed, False, message
+        z = np.array(res.x)
+        if not np.isfinite(z).all():
+            self.reset()
+            return None, _st.SOLVER_ERROR, name, iters, elapsed, False, \
+                "ProxSuite reported success but no finite x"
+        tau = np.minimum(np.maximum(z * sd, lower), upper)
+        polished = False
+        if self.polish:
+            duals = np.array(res.z) if res.z is not None else np.zeros(0)
+            better = _polish(mats, tau, duals, n_in)
+            if better is not None:
+                tau, polished = better, True
+        return tau, status, name, iters, elapsed, polished, message
+
+    # ------------------------------------------------------------------ results and fallbacks
+    def _fallback_torques(self, ct, ideal, lower, upper) -> np.ndarray:
+        hold = ct._holding[0] if self.hold else np.zeros_like(ideal)
+        if np.all(hold >= lower) and np.all(hold <= upper):
+            step = ideal - hold
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(step > 0, (upper - hold) / step,
+                                 np.where(step < 0, (lower - hold) / step, np.inf))
+            alpha = min(1.0, float(np.min(ratio, initial=np.inf)))
+            tau = hold + max(alpha, 0.0) * step
+        else:
+            tau = _scale_into(ideal, lower, upper)
+        return np.minimum(np.maximum(np.where(np.isfinite(tau), tau, 0.0), lower), upper)
+
+    def _degenerate(self, start, ct, force, exc) -> ContactSolution:
+        k, m = self.robot.num_actuated, self.task.dim
+        nc = sum(c.dim for c in self.contacts)
+        lower, upper = self.torque_lower, self.torque_upper
+        if ct is not None and self.hold:
+            tau = np.minimum(np.maximum(ct._holding[0], lower), upper)
+        else:
+            tau = np.minimum(np.maximum(np.zeros(k), lower), upper)
+        if ct is None:
+            return self._done(start, tau=tau, contact_forces=np.full(nc, np.nan),
+                              force=np.full(m, np.nan), force_desired=force, status=_st.SOLVER_ERROR,
+                              fallback=True, message=f"{exc}; fallback: zero torques")
+        return self._finish(start, ct, tau, force, status=_st.SOLVER_ERROR, fallback=True,
+                            message=f"{exc}; fallback: the holding torques clipped into the limits")
+
+    def _finish(self, start, ct: ContactTerms, tau, force_desired, *, lam=None, **kw) -> ContactSolution:
+        lam = ct.contact_forces(tau) if lam is None else lam
+        lower, upper = self.torque_lower, self.torque_upper
+        applied = tau - ct._holding[0] if self.hold else tau
+        force = ct.produced_force(applied)
+        cmat, lower_c = self._cone
+        if cmat.shape[0]:
+            gap = cmat @ lam - lower_c
+            margin = float(gap.min())
+            tol = FEASIBILITY_TOL * max(1.0, float(np.abs(lam).max(initial=0.0)))
+            active_cones = np.flatnonzero(gap <= tol)
+        else:
+            margin, active_cones = float("inf"), np.zeros(0, dtype=int)
+        active = _at_limits(tau, lower, upper)
+        return self._done(start, tau=tau, contact_forces=lam, force=force,
+                          force_desired=force_desired, cone_margin=margin, active_cones=active_cones,
+                          active_limits=active, holding_residual=float(ct.holding_residual), **kw)
+
+    def _done(self, start, **kw) -> ContactSolution:
+        return ContactSolution(contacts=self.contacts, total_time=time.perf_counter() - start, **kw)
+
+
+def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
+    """The exact optimum by an active-set refinement started at ProxSuite's active set, or None.
+
+    Every constraint is written aᵢᵀ Γ ≤ βᵢ (cone rows G Γ ≤ u, Γ ≤ upper, −Γ ≤ −lower). The first
+    working set holds the rows with a positive ProxSuite multiplier or at their bound (1e-7
+    relative). Each round solves min ½ Γᵀ H Γ + gᵀ Γ with the working rows as equalities (one KKT
+    system; least squares when rows are dependent), then drops the row with the most negative
+    multiplier, or else adds the most violated row; it stops when the KKT conditions hold —
+    primal feasible (1e-9 relative), multipliers ≥ 0 (1e-9 of the largest), stationary (1e-8
+    relative) — and returns that Γ, the exact optimum of the convex QP. None if it does not
+    settle within ``max_rounds``.
+    """
+    H, g, G, u, lower, upper = mats.H, mats.g, mats.G, mats.u, mats.lower, mats.upper
+    k = g.size
+    fin_u, fin_l = np.flatnonzero(np.isfinite(upper)), np.flatnonzero(np.isfinite(lower))
+    eye = np.eye(k)
+    a_all = np.vstack((G, eye[fin_u], -eye[fin_l]))
+    b_all = np.concatenate((u, upper[fin_u], -lower[fin_l]))
+    scale_t = max(1.0, float(np.abs(tau).max(initial=0.0)))
+    row_scale = np.maximum(np.abs(a_all).sum(axis=1) * scale_t, np.abs(b_all))
+    row_scale = np.maximum(row_scale, 1.0)
+    zin = duals[:n_in] if duals.size >= n_in else np.zeros(n_in)
+    zbox = duals[n_in:n_in + k] if duals.size >= n_in + k else np.zeros(k)
+    z_all = np.concatenate((zin, np.maximum(zbox[fin_u], 0.0), np.maximum(-zbox[fin_l], 0.0)))
+    gap = b_all - a_all @ tau
+    work = set(np.flatnonzero((z_all > 1e-12) | (gap <= 1e-7 * row_scale)).tolist())
+    gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+    for _ in range(max_rounds):
+        idx = np.array(sorted(work), dtype=int)
+        na = idx.size
+        if na == 0:
+            try:
+                x = np.linalg.solve(H, -g)
+            except np.linalg.LinAlgError:
+                return None
+            mult = np.zeros(0)
+        else:
+            A = a_all[idx]
+            kkt = np.zeros((k + na, k + na))
+            kkt[:k, :k] = H
+            kkt[:k, k:] = A.T
+            kkt[k:, :k] = A
+            sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b_all[idx])), rcond=1e-14)
+            x, mult = sol[:k], sol[k:]
+        if not np.isfinite(x).all():
+            return None
+        if na:
+            mtol = 1e-9 * max(float(np.abs(mult).max()), 1e-300)
+            worst = int(np.argmin(mult))
+            if mult[worst] < -mtol:
+                work.discard(int(idx[worst]))
+                continue
+        viol = (a_all @ x - b_all) / row_scale
+        worst = int(np.argmax(viol)) if viol.size else -1
+        if viol.size and viol[worst] > FEASIBILITY_TOL:
+            if worst in work:
+                return None
+            work.add(worst)
+            continue
+        grad = H @ x + g + (a_all[idx].T @ mult if na else 0.0)
+        if float(np.abs(grad).max()) > 1e-8 * max(gscale, float(np.abs(H @ x).max())):
+            return None
+        return np.minimum(np.maximum(x, lower), upper)
+    return None
+
+
+def _at_limits(tau, lower, upper) -> np.ndarray:
+    fin_l, fin_u = np.isfinite(lower), np.isfinite(upper)
+    lo = np.where(fin_l, lower + 1e-9 * np.maximum(1.0, np.where(fin_l, -lower, 0.0)), -np.inf)
+    hi = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)), np.inf)
+    return np.flatnonzero((tau <= lo) | (tau >= hi))
+
+
+def _scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """α τ with the largest α ∈ [0, 1] within [lower, upper] (lower ≤ 0 ≤ upper)."""
+    tau = np.where(np.isfinite(tau), tau, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(tau > 0, upper / tau, np.where(tau < 0, lower / tau, np.inf))
+    alpha = min(1.0, float(np.min(ratio, initial=np.inf)))
+    return np.minimum(np.maximum(alpha * tau, lower), upper)
+
+
+def _vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
+    """``value`` as a float vector of length ``size`` and the indices of its non-finite entries.
+
+    Raises:
+        InvalidInputError: not numeric or the wrong shape (a programming error).
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidInputError(f"{what} must be a numeric vector of length {size}: {exc}") from exc
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise InvalidInputError(f"{what} must have shape ({size},), got shape {arr.shape}")
+    finite = np.isfinite(arr)
+    return (arr, []) if finite.all() else (arr, np.flatnonzero(~finite).tolist())
+
+
+def _bad_message(bad) -> str:
+    what = "; ".join(f"{name} is not finite at indices {idx}" for name, idx in bad if idx)
+    return f"invalid input: {what}"
