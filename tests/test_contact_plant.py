@@ -16,6 +16,7 @@ from wbc.contact_plant import (
     place_on_ground,
     static_torques,
 )
+from wbc.contact_terms import RedundantContactsError
 from wbc.contacts import Contact
 from wbc.exceptions import InvalidInputError, UnknownFrameError
 from wbc.random_robots import random_robot
@@ -94,11 +95,16 @@ def test_feet_hold_while_the_unpowered_humanoid_collapses_for_one_second():
     robot, q0 = _humanoid(gravity=True)
     plant = ContactPlant(robot, 1e-3, FEET, q0)
     q, v, tau = q0.copy(), np.zeros(robot.nv), np.zeros(robot.nv)
-    for _ in range(1000):
+    drift = np.empty((1000, 2))
+    for i in range(1000):
         q, v = plant.step(q, v, tau)
+        drift[i] = plant.constraint_error()
     assert q[2] < q0[2] - 0.3  # it did collapse (nothing holds the joints)
-    position, rotation = plant.constraint_error()
-    assert position < 1e-6 and rotation < 1e-6
+    # the first half second, while the pelvis is above the feet (joints < 15 rad/s)
+    assert drift[:500].max() < 1e-8
+    # then the legs whip through the floor at up to 160 rad/s (no joint limits, no ground
+    # collision): the drift peaks at ~3e-6 m and Baumgarte brings it back
+    assert drift[:, 0].max() < 1e-5 and drift[-1, 0] < 1e-7 and drift[:, 1].max() < 1e-9
     assert plant.constraint_error(q0) == (0.0, 0.0)
 
 
@@ -203,6 +209,11 @@ def test_dependent_contacts_are_refused_with_a_clear_error():
     with pytest.raises(ContactRankError, match="rank 3 < 6") as info:
         ContactPlant(robot, 1e-3, [Contact("ee", "grasp")], robot.neutral() + 0.3)
     assert (info.value.rank, info.value.rows) == (3, 6)
+    assert isinstance(info.value, RedundantContactsError)
+    arm = Robot.from_urdf(robot_spec("fixed_arm").urdf, gravity=True)
+    plant = ContactPlant(arm, 1e-3, [Contact("ee", "grasp")], arm.neutral() + 0.4)
+    with pytest.raises(ContactRankError, match="during the run"):  # the straight-up pose is singular
+        plant.solve(arm.neutral(), np.zeros(arm.nv), np.zeros(arm.nv))
     humanoid, q0 = _humanoid(gravity=True)
     with pytest.raises(ContactRankError, match="over-constrain"):  # two 6-D contacts on one body
         ContactPlant(humanoid, 1e-3, [FEET[0], Contact("left_foot")], q0)

@@ -35,10 +35,11 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .contact_terms import RedundantContactsError
 from .contacts import Contact, as_contacts
-from .exceptions import ScenarioError, UnknownFrameError, WbcError
+from .exceptions import InvalidInputError, ScenarioError, UnknownFrameError, WbcError
 from .robot import Robot
-from .scenario import DEFAULT_BAUMGARTE, INTEGRATORS, Scenario
+from .scenario import DEFAULT_BAUMGARTE, INTEGRATORS, Scenario, contact_line
 from .simulation import Plant, initial_state
 from .validation import as_positive, short_repr
 
@@ -47,20 +48,23 @@ RANK_TOLERANCE = 1e-9
 independent."""
 
 
-class ContactRankError(WbcError, ArithmeticError):
+class ContactRankError(RedundantContactsError):
     """The contact constraints are not independent: the stacked contact Jacobian J_c has rank below
     its number of rows, so the contact forces are not determined (e.g. a 6-D grasp on a 3-joint
-    fixed-base arm, two contacts on the same rigid body, a leg stretched straight).
+    fixed-base arm, two contacts on the same rigid body). The plant's form of
+    :class:`wbc.contact_terms.RedundantContactsError` (catch that one for both); the message says
+    whether it happened at the initial configuration or during the run.
 
     Attributes:
         rank: numerical rank of J_c.
-        rows: rows of J_c (3 per point contact, 6 per surface or grasp contact).
+        rows, required: rows of J_c (3 per point contact, 6 per surface or grasp contact).
         condition_number: ratio of its largest to its smallest singular value.
     """
 
     def __init__(self, rank: int, rows: int, condition_number: float, frames: Sequence[str], where: str):
-        self.rank, self.rows, self.condition_number = rank, rows, condition_number
-        super().__init__(
+        self.rank, self.rows, self.required, self.condition_number = rank, rows, rows, condition_number
+        Exception.__init__(
+            self,
             f"the contact Jacobian of {list(frames)} has rank {rank} < {rows} rows (condition "
             f"number {condition_number:.3g}) {where}: the contacts over-constrain the robot and "
             "their forces are not determined; use fewer contacts, point instead of surface "
@@ -76,9 +80,6 @@ def check_contact_frames(robot: Robot, contacts: Iterable[Contact], scenario: Sc
         UnknownFrameError: (without ``scenario``) an unknown frame, with the valid frame names.
         InvalidInputError: (without ``scenario``) a frame fixed to the world.
     """
-    from .exceptions import InvalidInputError
-    from .scenario import contact_line
-
     for i, contact in enumerate(as_contacts(contacts)):
         model = robot.model
         known = model.existFrame(contact.frame)
@@ -162,8 +163,6 @@ class ContactPlant(Plant):
 
     def __init__(self, robot: Robot, dt: float, contacts: Iterable[Contact], q0: np.ndarray,
                  integrator: str = "rk4", baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE):
-        from .exceptions import InvalidInputError
-
         if integrator not in INTEGRATORS:
             raise InvalidInputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
                                     f"{short_repr(integrator)}")
@@ -308,8 +307,6 @@ def place_on_ground(robot: Robot, contacts: Sequence[Contact], q: np.ndarray) ->
     Raises:
         InvalidInputError: no contact, or a robot without a free-flyer root.
     """
-    from .exceptions import InvalidInputError
-
     contacts = as_contacts(contacts)
     if not contacts:
         raise InvalidInputError("placing the robot on the ground needs at least one contact")
