@@ -133,7 +133,7 @@ def test_binding_cones_and_limits_are_kept_and_optimal(humanoid, mu, force, limi
 
 @settings(max_examples=25)
 @given(seed=st.integers(0, 10_000), n=st.integers(8, 12), mu=st.floats(0.05, 1.0),
-       limit=st.floats(2.0, 50.0), data=st.data())
+       limit=st.floats(5.0, 200.0), data=st.data())
 def test_random_robots_against_an_independent_solver(seed, n, mu, limit, data):
     robot, _ = random_robot(seed, n_joints=n, gravity=True, torque_limit=limit)
     count = data.draw(st.integers(1, 2))

@@ -95,6 +95,11 @@ largest contact-force component, N)."""
 
 _PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
 
+_RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 2000}
+"""Settings of the second, stricter solve when ProxSuite first reports a problem infeasible: its
+default infeasibility test (eps_primal_inf = 1e-4 on the scaled problem) can be fooled by a thin
+feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum)."""
+
 
 class ContactSolution:
     """Actuated torques of one contact-QP step and what they do.
@@ -451,8 +456,25 @@ class ContactQPController:
                 f"ProxSuite raised {type(exc).__name__}: {exc}"
         res = qp.results
         out = res.info.status
-        name = out.name if hasattr(out, "name") else str(out)
         iters = int(res.info.iter)
+        if out == proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE:
+            # confirm with a fresh, stricter solve (module doc of _RECHECK)
+            strict = proxqp.dense.QP(k, 0, n_in, True)
+            for key, value in {**self._settings, **_RECHECK}.items():
+                setattr(strict.settings, key, value)
+            strict.settings.initial_guess = proxqp.InitialGuess.WARM_START
+            t0 = time.perf_counter()
+            try:
+                strict.init(Hs, gs, None, None, Gs, ls, us, lb, ub)
+                strict.solve(x0 / sd, None, None)
+            except (ValueError, RuntimeError, ArithmeticError, TypeError):
+                strict = None
+            elapsed += time.perf_counter() - t0
+            if strict is not None and strict.results.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED:
+                res, out = strict.results, strict.results.info.status
+                iters += int(res.info.iter)
+                self.reset()  # the persistent QP was left in its infeasible state
+        name = out.name if hasattr(out, "name") else str(out)
         if out == proxqp.QPSolverOutput.PROXQP_SOLVED:
             status, message = _st.SOLVED, ""
         elif out == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
