@@ -175,7 +175,7 @@ def _finite(value, size: int, what: str) -> np.ndarray:
     """``as_vector`` with a fast path for a finite float64 vector of the right shape (not copied:
     the mappings do not modify their inputs)."""
     if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (size,) \
-            and np.isfinite(value).all():
+            and isfinite(value @ value):  # finite only when every entry is (else: the full check)
         return value
     return as_vector(value, size, what)
 

@@ -120,6 +120,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from math import isfinite
 from typing import Any
 
 import numpy as np
@@ -129,6 +130,7 @@ from scipy.linalg.lapack import dgeqrf, dgesdd, dgesv, dorgqr, dposv, dpotrf, dp
 
 from . import solution as _st
 from .exceptions import InvalidInputError, SolverError
+from .mappings import _ideal_exact
 from .robot import Robot, parse_torque_limits
 from .solution import Solution
 from .task import Task
@@ -401,18 +403,18 @@ class QPController:
                                  ("force_desired", bad_f), ("tau0", bad_t)], q_ok=True)
 
         ideal = pb.ideal(force, tau0, self.damping)
+        lim = self._limit_data(lower, upper)
         if pb.overflow is None and tau0 is not None:
             big = float(np.abs(tau0).max(initial=0.0))
-            finite = np.abs(np.concatenate((lower, upper)))
-            finite = finite[np.isfinite(finite)]
-            if big > ABSURD_RATIO * max(float(finite.max(initial=0.0)), 1.0):
+            if big > lim.absurd:
                 top = float(np.abs(ideal).max(initial=0.0)) or 1.0
                 pb.overflow = (ideal / top, top)  # an absurd Γ₀: no solver can do better
         if pb.overflow is not None:
             return self._too_large(start, force, tau0, pb, t, q, v)
         if self.shortcut and not pb.damped:
-            lim = self._limit_data(lower, upper)
-            if (ideal <= upper).all() and (ideal >= lower).all():
+            out = ideal > upper
+            out |= ideal < lower
+            if not out.any():
                 # the unconstrained optimum is feasible, hence the QP's optimum: no backend call
                 self._side = None
                 return Solution(ideal, _Force(pb, ideal), force.copy(), _st.SOLVED, SKIPPED,
@@ -727,7 +729,7 @@ class _Problem:
     not pay for them.
     """
 
-    __slots__ = ("t", "rank", "damped", "rc", "xdd", "overflow", "_weight", "_lg", "_Lc", "_pinv",
+    __slots__ = ("t", "rank", "damped", "rc", "overflow", "_weight", "_lg", "_Lc", "_pinv",
                  "_P", "_WE", "_phi", "_eps", "_Ya", "_H2", "_g2", "_tau0")
 
     def __init__(self, t: TaskTerms, secondary_weight: float, rcond: float):
@@ -750,36 +752,33 @@ class _Problem:
     def ideal(self, force, tau0, damping: float) -> np.ndarray:
         """The ideal torques (Eq. 24–25), damped when X is rank deficient (as ``ideal_torques``).
 
-        Γ = L_M [ D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀ ], G = Dᵀ D, R = L_M⁻¹.
+        Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀), G = Dᵀ D (:mod:`wbc.mappings`); damped:
+        Γ = L_M [ D (G + μ²I)⁻¹ Λ⁻¹ F + (I − D G⁺ Dᵀ) L_M⁻¹ Γ₀ ].
         """
         t = self.t
-        d = t.actuated_task_map
-        lm = t.actuated_inertia_cholesky
-        self.xdd = xdd = t.inverse_task_inertia @ force  # the task acceleration Λ⁻¹ F
         if not self.damped:
-            lg = self._lg
-            y = d @ _cho_solve(lg, xdd)
-            if tau0 is not None:
-                r_tau0 = _tri_solve(lm, tau0, lower=1)
-                y += r_tau0 - d @ _cho_solve(lg, d.T @ r_tau0)
+            tau = _ideal_exact(t, self._lg, force, tau0)
+            if isfinite(tau @ tau) or np.isfinite(tau).all():
+                return tau
         else:
+            d = t.actuated_task_map
+            lm = t.actuated_inertia_cholesky
+            xdd = t.inverse_task_inertia @ force  # the task acceleration Λ⁻¹ F
             g = d.T @ d
             lam2 = damping * damping * max(float(np.trace(g)), 1e-300)
             y = d @ np.linalg.solve(g + lam2 * np.eye(g.shape[0]), xdd)
             if tau0 is not None:
                 r_tau0 = _tri_solve(lm, tau0, lower=1)
                 y += r_tau0 - d @ np.linalg.lstsq(g, d.T @ r_tau0, rcond=None)[0]
-        tau = lm @ y
-        if np.isfinite(tau).all():
-            return tau
+            tau = lm @ y
+            if np.isfinite(tau).all():
+                return tau
         # finite inputs, but an intermediate overflowed: the mapping is linear in (F, Γ₀), so
         # keep the torques at unit scale (``overflow``: the step is answered by a fallback)
         scale = max(float(abs(force).max(initial=0.0)),
                     0.0 if tau0 is None else float(abs(tau0).max(initial=0.0)))
         if self.overflow is None and 0.0 < scale < np.inf and np.isfinite(force).all():
-            xdd = self.xdd
             unit = self.ideal(force / scale, None if tau0 is None else tau0 / scale, damping)
-            self.xdd = xdd
             if np.isfinite(unit).all():
                 self.overflow = (unit, scale)
         return np.zeros_like(tau)
@@ -952,7 +951,7 @@ _PDAS_ROUNDS = 3
 class _Limits:
     """Tolerances of the active-set method and of ``active_limits`` for one pair of limits."""
 
-    __slots__ = ("lower", "upper", "key", "finite", "xtol", "lbt", "ubt", "lo_at", "hi_at")
+    __slots__ = ("lower", "upper", "key", "finite", "xtol", "lbt", "ubt", "lo_at", "hi_at", "absurd")
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray):
         self.lower, self.upper = lower, upper
@@ -969,6 +968,8 @@ class _Limits:
                               -np.inf)
         self.hi_at = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)),
                               np.inf)
+        # a Γ₀ beyond this is absurd (ABSURD_RATIO times the largest finite limit, at least 1)
+        self.absurd = ABSURD_RATIO * max(float(mags.max()) if mags.size else 0.0, 1.0)
 
     def at_limits(self, tau: np.ndarray) -> np.ndarray:
         """Indices where tau is at its lower or upper limit (to 1e-9 relative)."""
@@ -1031,7 +1032,7 @@ class _ActiveSet:
                 raise LinAlgError(f"LAPACK dorgqr failed (info={info})")
             # and the ideal torques again from it (D (DᵀD)⁻¹ = E R_D⁻ᵀ: exact to cond(D) · 1e-16,
             # the Gram solve only to cond(D)² · 1e-16); the working-set optima inherit their force
-            y, info = dtrtrs(qr[:m], pb.xdd, lower=0, trans=1)
+            y, info = dtrtrs(qr[:m], t.inverse_task_inertia @ force, lower=0, trans=1)
             if info != 0:
                 raise LinAlgError(f"singular R of D (LAPACK dtrtrs info={info})")
             u = lm @ e
@@ -1551,6 +1552,8 @@ def _vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
             arr = arr.reshape(1)
         if arr.shape != (size,):
             raise InvalidInputError(f"{what} must have shape ({size},), got shape {arr.shape}")
+    if isfinite(arr @ arr):  # finite only when every entry is
+        return arr, []
     finite = np.isfinite(arr)
     if finite.all():
         return arr, []

@@ -122,6 +122,36 @@ class TaskTerms:
         # one Cholesky factor of A
         self._fast = robot._contiguous or robot.passive_dofs.size == 0
 
+    def _core(self) -> None:
+        """The terms every controller needs, at once (a floating or fixed base): L, C = L⁻¹Jᵀ,
+        Y = A⁻¹Jᵀ = L⁻ᵀC, D = C_a, Λ⁻¹ = CᵀC, G = DᵀD and its factor, Ĵᵀ = L_M D."""
+        cache = self.__dict__
+        L, info = _potrf(self._a_upper.T, lower=1, clean=1)
+        if info != 0:
+            raise ModelError(
+                "the joint-space inertia matrix is not positive definite at this configuration: "
+                "some joint moves no mass or inertia (give every moving link positive mass and "
+                "rotational inertia)"
+            )
+        c, info = _trtrs(L, self.jacobian.T, lower=1)
+        y, info2 = _trtrs(L, c, lower=1, trans=1)
+        if info or info2:  # pragma: no cover - L has a positive diagonal
+            raise ModelError("singular Cholesky factor of the joint-space inertia")
+        nb = self.robot.passive_dofs.size
+        d = c[nb:]
+        dtd = d.T @ d
+        cache.update(cholesky=L, _c_full=c, ainv_jt=y, _ya=y[nb:], actuated_task_map=d, _dtd=dtd,
+                     inverse_task_inertia=c.T @ c, _jhat_t=L[nb:, nb:] @ d)
+        if d.shape[0] < d.shape[1]:
+            cache["_gram"] = (None, 0.0)
+            return
+        lg, info = _potrf(dtd, lower=1, clean=1)
+        if info != 0:
+            cache["_gram"] = (None, 0.0)
+            return
+        rc, _ = _trcon(lg, norm="1", uplo="L")
+        cache["_gram"] = (lg, float(rc))
+
     @cached_property
     def mass_matrix(self) -> np.ndarray:
         """A, joint-space inertia (kg, kg·m, kg·m²), nv × nv, symmetric (from its upper triangle)."""
@@ -134,6 +164,9 @@ class TaskTerms:
     @cached_property
     def cholesky(self) -> np.ndarray:
         """L, lower Cholesky factor of A (A = L Lᵀ)."""
+        if self._fast:
+            self._core()
+            return self.__dict__["cholesky"]
         # the transposed view is Fortran-ordered and holds A's upper triangle as its lower one
         c, info = _potrf(self._a_upper.T, lower=1, clean=1)
         if info != 0:
@@ -147,6 +180,9 @@ class TaskTerms:
     @cached_property
     def _c_full(self) -> np.ndarray:
         """C = L⁻¹ Jᵀ, nv × m, from the full Cholesky factor (passive coordinates first)."""
+        if self._fast:
+            self._core()
+            return self.__dict__["_c_full"]
         c, info = _trtrs(self.cholesky, self.jacobian.T, lower=1)
         if info != 0:  # pragma: no cover - L has a positive diagonal
             raise ModelError("singular Cholesky factor of the joint-space inertia")
@@ -185,7 +221,8 @@ class TaskTerms:
         """Ĵᵀ = L_M D = (J_a − J_b A_bb⁻¹ A_ba)ᵀ, k × m (= (J*)ᵀ with the passive joints at the
         root; Jᵀ for a fixed base). M Y_a = Ĵᵀ."""
         if self._fast:
-            return self.actuated_inertia_cholesky @ self.actuated_task_map
+            self._core()
+            return self.__dict__["_jhat_t"]
         return self._elimination[3]
 
     @cached_property
@@ -219,18 +256,25 @@ class TaskTerms:
     def actuated_task_map(self) -> np.ndarray:
         """D = L_M⁻¹ Ĵᵀ = L_Mᵀ (A⁻¹Jᵀ)_a, k × m: X = Λ Dᵀ R with R = L_M⁻¹, ẍ = Dᵀ R Γ."""
         if self._fast:
-            return self._c_full[self.robot.passive_dofs.size:]
+            self._core()
+            return self.__dict__["actuated_task_map"]
         elim = self._elimination
         return linalg.tri_solve(self.actuated_inertia_cholesky, elim[3], lower=True)
 
     @cached_property
     def _dtd(self) -> np.ndarray:
+        if self._fast:
+            self._core()
+            return self.__dict__["_dtd"]
         d = self.actuated_task_map
         return d.T @ d
 
     @cached_property
     def _gram(self) -> tuple[np.ndarray | None, float]:
         """(L_G, rcond): Cholesky factor of G = DᵀD (None if it fails) and its rcond estimate."""
+        if self._fast:
+            self._core()
+            return self.__dict__["_gram"]
         d = self.actuated_task_map
         if d.shape[0] < d.shape[1]:
             return None, 0.0
@@ -243,11 +287,9 @@ class TaskTerms:
     @cached_property
     def ainv_jt(self) -> np.ndarray:
         """Y = A⁻¹ Jᵀ, nv × m (by blocks: Y_a = M⁻¹ Ĵᵀ = L_M⁻ᵀ D, Y_b = L_b⁻ᵀ (Z_j − Z_a Y_a))."""
-        if self._fast:  # Y = L⁻ᵀ (L⁻¹ Jᵀ)
-            y, info = _trtrs(self.cholesky, self._c_full, lower=1, trans=1)
-            if info != 0:  # pragma: no cover - L has a positive diagonal
-                raise ModelError("singular Cholesky factor of the joint-space inertia")
-            return y
+        if self._fast:
+            self._core()
+            return self.__dict__["ainv_jt"]
         robot = self.robot
         l_b, z_a, z_j, _ = self._elimination
         y = np.empty((robot.nv, self.task.dim))
@@ -261,7 +303,8 @@ class TaskTerms:
         """Y_a = (A⁻¹ Jᵀ)_a = L_M⁻ᵀ D, k × m: the task acceleration of actuated torques Γ is
         Y_aᵀ Γ, and X = Λ Y_aᵀ."""
         if self._fast:
-            return self.ainv_jt[self.robot.passive_dofs.size:]
+            self._core()
+            return self.__dict__["_ya"]
         return linalg.tri_solve(self.actuated_inertia_cholesky, self.actuated_task_map, lower=True,
                                 trans=True)
 
@@ -278,9 +321,9 @@ class TaskTerms:
 
         The split is the one of Eq. 34: DᵀD = J A⁻¹ N_mᵀ Jᵀ and Z_jᵀ Z_j = J_b A_bb⁻¹ J_bᵀ ⪰ 0.
         """
-        if self._fast:  # (L⁻¹Jᵀ)ᵀ (L⁻¹Jᵀ), the same sum
-            c = self._c_full
-            return c.T @ c
+        if self._fast:
+            self._core()
+            return self.__dict__["inverse_task_inertia"]
         z_j = self._elimination[2]
         return self._dtd + z_j.T @ z_j
 
@@ -442,7 +485,11 @@ class TaskTerms:
         m = self.__dict__.get("actuated_inertia")
         if m is not None:
             return m @ v_a
-        lm = self.actuated_inertia_cholesky
+        if self._fast:  # the trailing block of L, as a view
+            nb = self.robot.passive_dofs.size
+            lm = self.cholesky[nb:, nb:]
+        else:
+            lm = self.actuated_inertia_cholesky
         return lm @ (lm.T @ v_a)
 
     @cached_property
