@@ -690,3 +690,179 @@ def test_link_set_changing_within_a_run_is_mapped_by_name(tmp_path):
     for j in range(3):
         np.testing.assert_array_equal(run.link_translations[15, j], exp[j].translation)
         np.testing.assert_array_equal(run.link_rotations_xyzw[15, j], exp[j].rotation_xyzw)
+
+
+# ------------------------------------------------------------------------------- contacts
+
+CONTACTS = [("l_sole", 6, 0.7), ("r_hand", 3)]  # rows 0:6 and 6:9; r_hand: no friction given
+
+
+def contact_lambda(k: int, scale: float = 1.0) -> np.ndarray:
+    """Deterministic stacked contact forces of step k: l_sole wrench, r_hand force."""
+    t = 1e-3 * k
+    return scale * np.array([1.0 + t, -2.0, 50.0 + 10 * math.sin(t), 0.1, -0.2, 0.03,
+                             3.0 * math.cos(t), 0.5, 20.0 - k % 7])
+
+
+def write_contact_recording(path: Path, steps: int = 120) -> Path:
+    """Run "qp" with contacts (every controller but generalized_transpose gives a λ), then run
+    "ideal" without contacts, in one file."""
+    with Recorder(path, urdf_text=chain_urdf(), metadata={"run/qp": {}, "run/ideal": {}}) as rec:
+        rec.begin_run("qp", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS,
+                      contacts=CONTACTS)
+        for k in range(steps):
+            vals = step_values(0, k)
+            vals["plant"].contact_forces = contact_lambda(k)
+            for i, s in enumerate(vals["controllers"]):
+                if s.controller != "generalized_transpose":
+                    s.contact_forces = contact_lambda(k, 1.0 + 0.1 * i)
+                    s.cone_violation = 0.25 * (k % 5) * i
+            rec.write_step("qp", k * 1e-3, **vals)
+        rec.end_run("qp", {})
+        rec.begin_run("ideal", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+        for k in range(steps):
+            rec.write_step("ideal", k * 1e-3, **step_values(1, k))
+        rec.end_run("ideal", {})
+    return path
+
+
+def test_contact_forces_round_trip(tmp_path):
+    rec = read_recording(write_contact_recording(tmp_path / "contacts.mcap"))
+    run = rec.runs["qp"]
+    assert [(c.frame, c.dim, c.start, c.stop) for c in run.contacts] == [
+        ("l_sole", 6, 0, 6), ("r_hand", 3, 6, 9)]
+    assert run.contacts[0].friction == 0.7 and math.isnan(run.contacts[1].friction)
+    want = np.array([contact_lambda(k) for k in range(120)])
+    np.testing.assert_array_equal(run.plant["contact_forces"], want)
+    np.testing.assert_array_equal(run.contact_force("r_hand"), want[:, 6:9])
+    for i, c in enumerate(CONTROLLERS):
+        d = run.controllers[c]
+        if c == "generalized_transpose":  # recorded no λ: NaN, and no cone violation
+            assert d["contact_forces"].shape == (120, 9)
+            assert np.isnan(d["contact_forces"]).all()
+            np.testing.assert_array_equal(d["cone_violation"], np.zeros(120))
+        else:
+            np.testing.assert_array_equal(run.contact_force("l_sole", c),
+                                          want[:, :6] * (1.0 + 0.1 * i))
+            np.testing.assert_array_equal(d["cone_violation"],
+                                          [0.25 * (k % 5) * i for k in range(120)])
+        # the rest of the message still decodes (the contact fields sit among the fixed ones)
+        np.testing.assert_array_equal(d["tau"][5], step_values(0, 5)["controllers"][i].tau)
+        assert d["status"][:4] == [step_values(0, k)["controllers"][i].status for k in range(4)]
+    with pytest.raises(KeyError, match="no contact"):
+        run.contact_force("l_foot")
+    other = rec.runs["ideal"]
+    assert other.contacts == []
+    assert other.plant["contact_forces"].shape == (120, 0)
+    assert other.controllers["qp"]["contact_forces"].shape == (120, 0)
+    np.testing.assert_array_equal(other.controllers["qp"]["cone_violation"], np.zeros(120))
+    md = rec.metadata["run/qp/contacts"]
+    assert md["rows"] == "9" and "run/ideal/contacts" not in rec.metadata
+
+
+def test_contact_fields_decode_with_the_embedded_schema(tmp_path):
+    """A protobuf reader without wbc sees the new fields; a step without contacts has none."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    path = write_contact_recording(tmp_path / "contacts.mcap", steps=5)
+    seen = {}
+    with open(path, "rb") as fh:
+        for _, ch, _, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/qp/plant", "/qp/controllers/qp", "/ideal/plant", "/ideal/controllers/qp"]):
+            seen.setdefault(ch.topic, msg)
+    assert list(seen["/qp/plant"].contact_forces) == contact_lambda(0).tolist()
+    assert list(seen["/qp/controllers/qp"].contact_forces) == contact_lambda(0, 1.2).tolist()
+    assert seen["/qp/controllers/qp"].cone_violation == 0.0
+    for topic in ("/ideal/plant", "/ideal/controllers/qp"):
+        names = {f.name for f, _ in seen[topic].ListFields()}
+        assert not names & {"contact_forces", "cone_violation"}, topic
+
+
+def test_runs_without_contacts_are_unchanged(tmp_path, monkeypatch):
+    """Without contacts every message is byte for byte what the schema without the contact
+    fields gives, and such an old-style file reads with the new reader."""
+    from google.protobuf import descriptor_pb2
+
+    from wbc import records_schema
+
+    a = write_recording(tmp_path / "new.mcap", runs=("qp",), steps=50)
+    fds = descriptor_pb2.FileDescriptorSet.FromString(records_schema.FILE_DESCRIPTOR_SET)
+    for m in fds.file[0].message_type:
+        keep = [f for f in m.field if f.name not in ("contact_forces", "cone_violation")]
+        del m.field[:]
+        m.field.extend(keep)
+    old_fds = fds.SerializeToString(deterministic=True)
+    grow = len(records_schema.FILE_DESCRIPTOR_SET) - len(old_fds)
+    monkeypatch.setattr(records_schema, "FILE_DESCRIPTOR_SET", old_fds)
+    b = write_recording(tmp_path / "old.mcap", runs=("qp",), steps=50)
+    ra, rb = read_recording(a), read_recording(b)
+    assert grow > 0
+    # every message is byte for byte the same: runs without contacts cost nothing more
+    from mcap.reader import make_reader
+
+    def messages(p):
+        with open(p, "rb") as fh:
+            return [(ch.topic, m.log_time, m.sequence, bytes(m.data))
+                    for _, ch, m in make_reader(fh).iter_messages()]
+
+    ma, mb = messages(a), messages(b)
+    assert len(ma) == 1 + 50 * 6 and ma == mb
+    assert a.stat().st_size - b.stat().st_size < 4 * grow  # the schema records only
+    # an old-style file reads with the new reader: empty contacts, zero violations
+    run = rb.runs["qp"]
+    assert run.contacts == [] and run.plant["contact_forces"].shape == (50, 0)
+    assert run.controllers["ideal"]["contact_forces"].shape == (50, 0)
+    np.testing.assert_array_equal(run.controllers["ideal"]["cone_violation"], np.zeros(50))
+    for key in ("q", "v", "momentum"):
+        np.testing.assert_array_equal(ra.runs["qp"].plant[key], run.plant[key])
+    np.testing.assert_array_equal(ra.runs["qp"].controllers["qp"]["tau"],
+                                  run.controllers["qp"]["tau"])
+
+
+@pytest.mark.parametrize("contacts, match", [
+    ([("a", 4)], "dim must be 3"),
+    ([("a", 3), ("a", 6)], "duplicate contact"),
+    ([("a", 3, -0.5)], "friction must be a positive"),
+    ([("", 3)], "non-empty"),
+    ("a", "sequence"),
+    ([("a",)], "a contact is"),
+])
+def test_bad_contacts_are_refused(tmp_path, contacts, match):
+    with Recorder(tmp_path / "bad.mcap", urdf_text=chain_urdf(), metadata={}) as rec:
+        with pytest.raises(InvalidInputError, match=match):
+            rec.begin_run("qp", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS,
+                          contacts=contacts)
+
+
+def test_contact_forces_of_the_wrong_size_are_refused_and_the_file_stays_readable(tmp_path):
+    path = tmp_path / "c.mcap"
+    with Recorder(path, urdf_text=chain_urdf(), metadata={}) as rec:
+        rec.begin_run("qp", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS,
+                      contacts=CONTACTS)
+        rec.begin_run("free", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+        vals = step_values(0, 0)
+        vals["plant"].contact_forces = np.zeros(6)
+        with pytest.raises(InvalidInputError, match="9 rows"):
+            rec.write_step("qp", 0.0, **vals)
+        vals = step_values(0, 0)
+        vals["controllers"][1].contact_forces = np.zeros(9)
+        with pytest.raises(InvalidInputError, match="without contacts"):
+            rec.write_step("free", 0.0, **vals)
+        vals["controllers"][1].contact_forces = np.zeros(9)
+        vals["controllers"][1].cone_violation = float("nan")
+        with pytest.raises(InvalidInputError, match="finite"):
+            rec.write_step("qp", 0.0, **vals)
+        vals = step_values(0, 0)
+        rec.write_step("qp", 0.0, **vals)  # contact forces are optional
+    run = read_recording(path).runs["qp"]
+    assert run.n_steps == 1 and np.isnan(run.plant["contact_forces"]).all()
+
+
+def test_inspect_shows_the_contacts(tmp_path):
+    from wbc.inspect_log import inspect_recording
+
+    text = inspect_recording(write_contact_recording(tmp_path / "c.mcap", steps=3))
+    line = next(x for x in text.splitlines() if "contacts:" in x and "l_sole" in x)
+    assert "l_sole (6 rows, μ = 0.7)" in line and "r_hand (3 rows)" in line
+    assert "9 rows" in line

@@ -68,11 +68,13 @@ def _quat_y(a: np.ndarray) -> np.ndarray:
 
 def write_synthetic_recording(path: str | os.PathLike[str], *, steps: int = 300, dt: float = 1e-3,
                               runs: list[str] | None = None, m: int = 3,
-                              toml: str = SCENARIO_TOML) -> Path:
+                              toml: str = SCENARIO_TOML, contacts: bool = False) -> Path:
     """A recording of ``runs`` (default: one per controller, driven by it) of ``steps`` steps.
 
     generalized_transpose produces a force rotated and shrunk from the desired one; ideal and
-    qp produce exactly the desired force. Everything is a closed-form function of the step."""
+    qp produce exactly the desired force. Everything is a closed-form function of the step.
+    ``contacts``: the runs have a point contact ``hand`` (μ 0.5) and a surface contact ``sole``
+    (no μ) with :func:`synthetic_contact_forces` (qp and ideal give theirs, scaled)."""
     runs = list(CONTROLLERS if runs is None else runs)
     path = Path(path)
     k = np.arange(steps)
@@ -82,7 +84,9 @@ def write_synthetic_recording(path: str | os.PathLike[str], *, steps: int = 300,
     lo, hi = -np.array([10.0, 5.0]), np.array([10.0, 5.0])
     with Recorder(path, urdf_text=URDF, metadata=md) as rec:
         for ri, run in enumerate(runs):
-            rec.begin_run(run, joint_names=JOINTS, controllers=CONTROLLERS)
+            rec.begin_run(run, joint_names=JOINTS, controllers=CONTROLLERS,
+                          contacts=SYNTHETIC_CONTACTS if contacts else ())
+            lam = synthetic_contact_forces(t, ri)
             q = np.stack([0.5 * np.sin(2 * t + ri), 0.8 + 0.3 * np.cos(3 * t)], axis=1)
             base = np.stack([0.01 * t, 0.02 * ri * t, 0.0 * t], axis=1)
             tr = np.zeros((steps, len(LINKS), 3))
@@ -110,7 +114,8 @@ def write_synthetic_recording(path: str | os.PathLike[str], *, steps: int = 300,
             for i in range(steps):
                 plant = PlantSample(time_s=float(t[i]), q=q[i], v=q[i] * 0.1, ee_position=ee[i],
                                     target_position=target, tracking_error=float(np.linalg.norm(err[i])),
-                                    momentum=momentum[i], kinetic_energy=float(t[i]))
+                                    momentum=momentum[i], kinetic_energy=float(t[i]),
+                                    contact_forces=lam[i] if contacts else None)
                 samples = []
                 for ci, c in enumerate(CONTROLLERS):
                     f = f_gt[i] if c == "generalized_transpose" else fd[i]
@@ -119,13 +124,32 @@ def write_synthetic_recording(path: str | os.PathLike[str], *, steps: int = 300,
                         c, driving=(c == run), force_desired=fd[i], force=f, tau=tau,
                         tau_lower=lo, tau_upper=hi, status="ok",
                         iterations=(3 + i % 5) if c == "qp" else 0,
-                        solve_time_s=(2e-4 if c == "qp" else 2e-5) * (1 + 0.1 * math.sin(i))))
+                        solve_time_s=(2e-4 if c == "qp" else 2e-5) * (1 + 0.1 * math.sin(i)),
+                        contact_forces=(lam[i] * (1 + ci) if contacts and c != "generalized_transpose"
+                                        else None),
+                        cone_violation=0.1 * ci * (i % 3) if contacts else 0.0))
                 rec.write_step(run, float(t[i]), plant=plant,
                                links=LinkPoses(parents, tuple(LINKS), tr[i], ro[i]),
                                joint_positions=q[i], joint_velocities=q[i] * 0.1,
                                joint_efforts=q[i], controllers=samples)
             rec.end_run(run, {"rms_error": "0.1"})
     return path
+
+
+SYNTHETIC_CONTACTS = [("hand", 3, 0.5), ("sole", 6)]
+
+
+def synthetic_contact_forces(t: np.ndarray, ri: int) -> np.ndarray:
+    """(N, 9): hand force (tangential 2 + sin, normal 10 + 5 cos) then the sole's wrench."""
+    n = t.shape[0]
+    lam = np.zeros((n, 9))
+    lam[:, 0] = 2.0 + np.sin(7 * t) + ri
+    lam[:, 1] = 1.5
+    lam[:, 2] = 10.0 + 5.0 * np.cos(3 * t)
+    lam[:, 3:6] = [0.5, -0.5, 80.0]
+    lam[:, 5] -= 30 * t
+    lam[:, 6:9] = [0.1, 0.2, 0.3]
+    return lam
 
 
 def rrd_rows(path: str | os.PathLike[str]) -> tuple[Counter, Counter, dict]:
@@ -480,3 +504,41 @@ def write_space_arm_like_recording(path: str | os.PathLike[str], steps: int) -> 
                                controllers=samples)
             rec.end_run(run, {})
     return Path(path)
+
+
+def test_contact_forces_are_plotted_per_contact(tmp_path):
+    """Per contact and run: the normal force and ‖f_t‖/f_n, μ where it is known; per controller
+    the cone violation; a recording without contacts has none of these entities."""
+    from wbc.log_reader import read_recording
+    from wbc.replay import extract_series, write_rrd
+
+    log = write_synthetic_recording(tmp_path / "c.mcap", steps=120, runs=["qp", "ideal"],
+                                    contacts=True)
+    out = tmp_path / "c.rrd"
+    res = write_rrd(log, out)
+    rows, static, comps = rrd_rows(out)
+    t = np.arange(120) * 1e-3
+    for ri, run in enumerate(["qp", "ideal"]):
+        lam = synthetic_contact_forces(t, ri)
+        for contact, sl in (("hand", slice(0, 3)), ("sole", slice(3, 6))):
+            pn = f"/plots/contact_normal/{contact}/{run}"
+            pf = f"/plots/contact_friction/{contact}/{run}"
+            assert rows[pn] == rows[pf] == 120 and pn in res.entity_paths
+            f = lam[:, sl]
+            np.testing.assert_allclose(_column(out, pn, "Scalars:scalars"), f[:, 2])
+            np.testing.assert_allclose(_column(out, pf, "Scalars:scalars"),
+                                       np.hypot(f[:, 0], f[:, 1]) / f[:, 2])
+    np.testing.assert_allclose(_column(out, "/plots/contact_friction/hand/mu", "Scalars:scalars"),
+                               np.full(120, 0.5))
+    assert "/plots/contact_friction/sole/mu" not in rows  # no μ recorded for the sole
+    for ci, c in enumerate(CONTROLLERS):
+        p = f"/plots/cone_violation/{c}"
+        np.testing.assert_allclose(_column(out, p, "Scalars:scalars"),
+                                   [0.1 * ci * (i % 3) for i in range(120)])
+    series = extract_series(read_recording(log))
+    assert [(s.run, s.contact) for s in series.contacts] == [
+        ("qp", "hand"), ("qp", "sole"), ("ideal", "hand"), ("ideal", "sole")]
+    # without contacts: no contact entities at all
+    plain = write_rrd(write_synthetic_recording(tmp_path / "p.mcap", steps=20, runs=["qp"]),
+                      tmp_path / "p.rrd")
+    assert not [p for p in plain.entity_paths if "contact" in p or "cone" in p]

@@ -124,3 +124,23 @@ def test_cli_report_and_errors(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     with pytest.raises(RecordingError, match="it is a file"):
         write_report(log, tmp_path / "afile")
+
+
+def test_contact_force_plot_when_the_runs_have_contacts(tmp_path, report):
+    """A contact run adds contact_forces.png (drawn in the run colours, μ in grey) and its
+    caption; the report of a recording without contacts has no such image (see above)."""
+    from wbc.replay import CONTROLLER_COLORS
+    from wbc.report import CONTACT_IMAGE, write_report
+
+    assert CONTACT_IMAGE[0] not in report.images
+    log = write_synthetic_recording(tmp_path / "c.mcap", steps=200, runs=["qp", "ideal"],
+                                    contacts=True)
+    res = write_report(log, tmp_path / "out")
+    path = res.images[CONTACT_IMAGE[0]]
+    assert path == tmp_path / "out" / "contact_forces.png" and path.is_file()
+    img = _pixels(path)
+    assert img.std() > 15
+    for c in ("qp", "ideal"):
+        assert _fraction_near(img, CONTROLLER_COLORS[c]) > 2e-4, c
+    text = res.markdown.read_text(encoding="utf-8")
+    assert "![contact_forces](contact_forces.png)" in text and CONTACT_IMAGE[1] in text

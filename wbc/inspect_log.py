@@ -2,7 +2,8 @@
 
 Shows whether the file is complete (finalized) or was recovered from a killed writer, the
 channels (topic, schema, encodings, message count, time range), the runs and their
-controllers, and the metadata records (long values shortened).
+controllers (and contacts, when a run has them), and the metadata records (long values
+shortened).
 """
 
 from __future__ import annotations
@@ -44,6 +45,27 @@ def _run_of(topic: str, md: dict[str, str]) -> tuple[str, str] | None:
     if len(parts) >= 3 and parts[0] == "" and parts[1] != "robot_description":
         return parts[1], parts[3] if len(parts) == 4 and parts[2] == "controllers" else ""
     return None
+
+
+def _contacts_line(md: dict[str, str] | None) -> str:
+    """``frame (dim rows, μ = ...)`` per contact of a run's ``run/<run>/contacts`` record, plus
+    where the contact forces are recorded."""
+    if not md or "contacts" not in md:
+        return ""
+    import json
+
+    try:
+        items = json.loads(md["contacts"])
+        parts = []
+        for it in items:
+            mu = it.get("friction")
+            parts.append(f"{it['frame']} ({int(it['dim'])} rows"
+                         + (f", μ = {float(mu):g})" if mu is not None else ")"))
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return f"(malformed record: {_short(md['contacts'])})"
+    rows = md.get("rows", "?")
+    return (", ".join(parts) + f"; λ ({rows} rows) in PlantState.contact_forces, per controller "
+            "ControllerStep.contact_forces and cone_violation")
 
 
 def format_index(idx: RecordingIndex) -> str:
@@ -96,6 +118,9 @@ def format_index(idx: RecordingIndex) -> str:
         ctrls = ", ".join(d["controllers"]) or "-"  # type: ignore[arg-type]
         lines.append(f"  {run}: {d['steps']} steps, t = {_fmt_t(d['t0'])} .. {_fmt_t(d['t1'])} s,"
                      f" {state}; controllers: {ctrls}")
+        contacts = _contacts_line(idx.metadata.get(f"run/{run}/contacts"))
+        if contacts:
+            lines.append(f"    contacts: {contacts}")
 
     # channels
     lines.append("")

@@ -37,6 +37,7 @@ from wbc.exceptions import InvalidRecordingError
 
 __all__ = [
     "ChannelInfo",
+    "ContactInfo",
     "Recording",
     "RecordingIndex",
     "RunData",
@@ -100,6 +101,19 @@ class RecordingIndex:
     recovered_bytes: int  # bytes of the file that were read (== file_size when complete)
 
 
+@dataclass(frozen=True)
+class ContactInfo:
+    """One contact of a run (metadata record ``run/<run>/contacts``): its frame, the rows of its
+    contact force (3 point, 6 surface / grasp), the friction coefficient μ (NaN: not recorded)
+    and its rows ``start:stop`` in the stacked contact forces."""
+
+    frame: str
+    dim: int
+    friction: float
+    start: int
+    stop: int
+
+
 @dataclass
 class RunData:
     """One run's arrays; N steps, time base = the steps' simulation times.
@@ -107,9 +121,14 @@ class RunData:
     ``controllers[name]`` holds "force_desired" (N,m), "force" (N,m), "tau", "tau_lower",
     "tau_upper" (N,k), "limits_hit_count" (N,), "limits_hit" (list of tuples), "iterations"
     (N,), "solve_time_s" (N,), "fallback", "damped", "driving" (N,) bool, "force_ratio",
-    "force_angle_rad" (N,) and "status" (list[str]). A step where a stream has no message
-    (only possible in a damaged file) is NaN (floats) / False / "" there, and integer arrays
-    become float arrays with NaN.
+    "force_angle_rad" (N,), "status" (list[str]), "contact_forces" (N, r) and
+    "cone_violation" (N,). A step where a stream has no message (only possible in a damaged
+    file) is NaN (floats) / False / "" there, and integer arrays become float arrays with NaN.
+
+    Contacts: ``contacts`` lists them (:class:`ContactInfo`, empty for a run without contacts),
+    ``plant["contact_forces"]`` is the simulator's stacked λ (N, r), r = the sum of the contact
+    dims (r = 0 without contacts; NaN at steps that did not record it), and
+    :meth:`contact_force` one contact's rows.
     """
 
     name: str
@@ -127,10 +146,21 @@ class RunData:
     link_rotations_xyzw: np.ndarray
     summary: dict[str, str] = field(default_factory=dict)  # metadata "run/<run>/summary"
     completed: bool = False  # end_run was recorded
+    contacts: list[ContactInfo] = field(default_factory=list)
 
     @property
     def n_steps(self) -> int:
         return int(self.time.shape[0])
+
+    def contact_force(self, contact: str, controller: str | None = None) -> np.ndarray:
+        """(N, dim) contact force of the contact at frame ``contact``: the simulator's (default)
+        or the one ``controller``'s torques would produce."""
+        for c in self.contacts:
+            if c.frame == contact:
+                lam = (self.plant if controller is None else self.controllers[controller])
+                return lam["contact_forces"][:, c.start:c.stop]
+        raise KeyError(f"run {self.name!r} has no contact {contact!r}; contacts: "
+                       f"{[c.frame for c in self.contacts]}")
 
 
 @dataclass
@@ -1031,7 +1061,7 @@ def _decode_flat(cls: Any, datas: Sequence[Any]) -> dict[str, Any]:
 # Runs
 
 _PLANT_FIELDS = ("time_s", "ee_position", "target_position", "tracking_error", "momentum",
-                 "kinetic_energy", "q", "v")
+                 "kinetic_energy", "q", "v", "contact_forces")
 _PLANT_WIDTH = {"ee_position": 3, "target_position": 3, "momentum": 6, "q": 0, "v": 0}
 
 
@@ -1081,8 +1111,44 @@ def _take_list(a: list[Any], idx: np.ndarray | None, missing: Any) -> list[Any]:
     return [a[i] if i >= 0 else missing for i in idx]
 
 
+def _contacts(md: dict[str, str] | None) -> list[ContactInfo]:
+    """The contacts of a run from its ``run/<run>/contacts`` record (none: no contacts)."""
+    if not md or "contacts" not in md:
+        return []
+    import json
+
+    try:
+        items = json.loads(md["contacts"])
+        out = []
+        start = 0
+        for it in items:
+            dim = int(it["dim"])
+            if dim not in (3, 6):
+                raise ValueError(f"dim {dim}")
+            mu = it.get("friction")
+            out.append(ContactInfo(str(it["frame"]), dim,
+                                   math.nan if mu is None else float(mu), start, start + dim))
+            start += dim
+    except (ValueError, TypeError, KeyError) as e:
+        raise _Corrupt(f"the contacts metadata is malformed: {e}") from e
+    return out
+
+
+def _contact_rows(a: Any, n: int, rows: int) -> np.ndarray:
+    """Contact forces (n, rows): NaN where a step has none; (n, 0) for a run without contacts."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 2 and arr.shape == (n, rows):
+        return arr
+    out = np.full((n, rows), np.nan)
+    if arr.ndim == 2 and arr.shape[0] == n and arr.shape[1] and rows:
+        w = min(rows, arr.shape[1])
+        out[:, :w] = arr[:, :w]
+    return out
+
+
 def _build_run(name: str, streams: dict[str, Any], sc: _Scanner, schemas_by_ch: dict[int, Any],
-               summary: dict[str, str] | None) -> RunData:
+               summary: dict[str, str] | None,
+               contacts_md: dict[str, str] | None = None) -> RunData:
     def times_of(cid: int) -> np.ndarray:
         return np.asarray(sc.times[cid], dtype=np.int64)
 
@@ -1096,6 +1162,8 @@ def _build_run(name: str, streams: dict[str, Any], sc: _Scanner, schemas_by_ch: 
             ref_ns = ref_ns[order]
     n = ref_ns.shape[0]
     time_s = ref_ns / 1e9
+    contacts = _contacts(contacts_md)
+    rows = sum(c.dim for c in contacts)
 
     # plant
     plant: dict[str, np.ndarray] = {}
@@ -1111,6 +1179,7 @@ def _build_run(name: str, streams: dict[str, Any], sc: _Scanner, schemas_by_ch: 
         for f in _PLANT_FIELDS:
             w = _PLANT_WIDTH.get(f)
             plant[f] = np.full((n,) if w is None else (n, w), np.nan)
+    plant["contact_forces"] = _contact_rows(plant.get("contact_forces", ()), n, rows)
     plant_time = plant.pop("time_s", None)
     if plant_time is not None and plant_time.shape == time_s.shape and \
             np.all(np.abs(plant_time - time_s) <= 1e-9):
@@ -1186,6 +1255,11 @@ def _build_run(name: str, streams: dict[str, Any], sc: _Scanner, schemas_by_ch: 
         for f in ("fallback", "damped", "driving"):
             c[f] = _take(np.asarray(dec.get(f, [False] * k), dtype=bool), idx)
         c["status"] = _take_list(list(dec.get("status", [""] * k)), idx, "")
+        lam = dec.get("contact_forces")
+        c["contact_forces"] = _contact_rows(_take(lam, idx) if lam is not None else (), n, rows)
+        cone = dec.get("cone_violation")
+        c["cone_violation"] = (_take(np.asarray(cone, np.float64), idx) if cone is not None
+                               else np.zeros(n))
         controllers[cname] = c
 
     summary = summary or {}
@@ -1194,7 +1268,7 @@ def _build_run(name: str, streams: dict[str, Any], sc: _Scanner, schemas_by_ch: 
                    joint_names=joint_names, joint_positions=jp, joint_velocities=jv,
                    joint_efforts=je, link_names=link_names, link_parents=link_parents,
                    link_translations=lt, link_rotations_xyzw=lr, summary=dict(summary),
-                   completed=summary.get("wbc.completed") == "true")
+                   completed=summary.get("wbc.completed") == "true", contacts=contacts)
 
 
 def read_recording(path: str | os.PathLike[str]) -> Recording:
@@ -1263,7 +1337,8 @@ def _assemble(sc: _Scanner, idx: RecordingIndex) -> Recording:
     order = [r for r in end.get("runs", "").split(",") if r in runs_streams]
     order += [r for r in runs_streams if r not in order]
     runs = {r: _build_run(r, runs_streams[r], sc, schemas_by_ch,
-                          idx.metadata.get(f"run/{r}/summary")) for r in order}
+                          idx.metadata.get(f"run/{r}/summary"),
+                          idx.metadata.get(f"run/{r}/contacts")) for r in order}
     return Recording(path=p, urdf_text=urdf, metadata=idx.metadata, runs=runs,
                      complete=idx.complete, problem=idx.problem, index=idx)
 

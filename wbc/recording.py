@@ -176,6 +176,11 @@ class ControllerSample:
     solve_time_s: float = 0.0
     fallback: bool = False
     damped: bool = False
+    #: the stacked contact forces λ these torques would produce (N, N·m; the ``contacts`` of
+    #: ``begin_run``, ``[force; moment]`` per contact in its frame); None: not recorded
+    contact_forces: np.ndarray | None = None
+    #: how far λ is outside the friction cones, N (0 inside)
+    cone_violation: float = 0.0
 
 
 @dataclass(slots=True)
@@ -190,6 +195,8 @@ class PlantSample:
     tracking_error: float
     momentum: np.ndarray
     kinetic_energy: float
+    #: the simulator's actual stacked contact forces λ (N, N·m), None: not recorded
+    contact_forces: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -402,8 +409,38 @@ def _as_f8(x: Any, what: str) -> np.ndarray:
     return _f8(x, what)
 
 
+_PACK_CONE = struct.Struct("<BBd").pack
+
+
+def _packed_hdr2(key: bytes, n: int) -> bytes:
+    return key + _varint(8 * n)
+
+
+def _finite_float(x: Any, what: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{what} must be a number, got {x!r}") from None
+    if not math.isfinite(v):
+        raise InvalidInputError(f"{what} must be finite, got {v!r}")
+    return v
+
+
+def _contact_vector(x: Any, rows: int | None, what: str) -> np.ndarray:
+    """The stacked contact forces of one step: rows = the sum of the contact dims of the run."""
+    a = _as_f8(x, what)
+    if rows is None:
+        raise InvalidInputError(f"{what} given, but the run was begun without contacts "
+                                "(begin_run(..., contacts=[(frame, dim), ...]))")
+    if a.shape[0] != rows:
+        raise InvalidInputError(f"{what} has {a.shape[0]} values; the run's contacts have "
+                                f"{rows} rows")
+    return a
+
+
 class _ControllerEncoder:
-    def __init__(self, name: str):
+    def __init__(self, name: str, contact_rows: int | None = None):
+        self.contact_rows = contact_rows
         self.name = name
         self.name_field = _pb_string(1, name)
         self.name_driving = self.name_field + b"\x10\x01"
@@ -453,6 +490,15 @@ class _ControllerEncoder:
                  h[0], fd.tobytes(), h[1], f.tobytes(), h[2], tau.tobytes(),
                  h[3], lo.tobytes(), h[4], hi.tobytes(),
                  _PACK_3D(0x59, s.solve_time_s, 0x71, ratio, 0x79, angle)]
+        lam = s.contact_forces
+        if lam is not None or s.cone_violation:
+            # fixed-size within a run (the contacts do not change): still a leading field
+            if lam is not None:
+                lam = _contact_vector(lam, self.contact_rows, "ControllerSample.contact_forces")
+                parts.append(_packed_hdr2(b"\x82\x01", lam.shape[0]))
+                parts.append(lam.tobytes())
+            parts.append(_PACK_CONE(0x89, 0x01, _finite_float(s.cone_violation,
+                                                              "cone_violation")))
         lim = s.limits_hit
         if len(lim):
             payload = b"".join([_varint(int(i)) for i in lim])
@@ -469,7 +515,7 @@ class _ControllerEncoder:
         return b"".join(parts)
 
 
-def _encode_plant(p: PlantSample) -> bytes:
+def _encode_plant(p: PlantSample, contact_rows: int | None = None) -> bytes:
     parts = [_PACK_D(0x09, p.time_s)]
     ap = parts.append
     for tag, x, what in ((0x12, p.ee_position, "ee_position"),
@@ -489,6 +535,11 @@ def _encode_plant(p: PlantSample) -> bytes:
         if a.shape[0]:
             ap(_packed_hdr(tag, a.shape[0]))
             ap(a.tobytes())
+    lam = p.contact_forces
+    if lam is not None:
+        lam = _contact_vector(lam, contact_rows, "PlantSample.contact_forces")
+        ap(_packed_hdr(0x4A, lam.shape[0]))
+        ap(lam.tobytes())
     return b"".join(parts)
 
 
@@ -583,7 +634,8 @@ class _MessageSink:
 
 class _Run:
     __slots__ = ("name", "tf_ch", "js_ch", "plant_ch", "ctrl", "js_enc", "steps", "t_last_ns",
-                 "joint_names", "controllers", "tf_cache", "tf_key", "tf_enc", "tf_names")
+                 "joint_names", "controllers", "tf_cache", "tf_key", "tf_enc", "tf_names",
+                 "contacts", "contact_rows")
 
     def __init__(self, name: str):
         self.name = name
@@ -593,6 +645,8 @@ class _Run:
         self.tf_key: tuple[str, ...] | None = None
         self.tf_enc: _TfEncoder | None = None
         self.tf_names: tuple[Any, Any] = (None, None)
+        self.contacts: list[tuple[str, int, float | None]] = []
+        self.contact_rows: int | None = None
 
 
 def _check_name(kind: str, name: Any) -> str:
@@ -614,6 +668,49 @@ def _check_str_dict(what: str, d: Any) -> dict[str, str]:
                 f"{type(k).__name__}: {type(v).__name__}")
         out[k] = v
     return out
+
+
+#: Rows of the contact force of each contact kind (``wbc.contacts``): point 3, surface / grasp 6.
+CONTACT_DIMS = (3, 6)
+
+
+def _check_contacts(contacts: Any) -> list[tuple[str, int, float | None]]:
+    if isinstance(contacts, (str, bytes)) or not isinstance(contacts, Sequence):
+        raise InvalidInputError("contacts must be a sequence of (frame, dim) or "
+                                f"(frame, dim, friction), got {contacts!r}")
+    out: list[tuple[str, int, float | None]] = []
+    for c in contacts:
+        if isinstance(c, (str, bytes)) or not isinstance(c, Sequence) or len(c) not in (2, 3):
+            raise InvalidInputError(f"a contact is (frame, dim) or (frame, dim, friction), got {c!r}")
+        name, dim = c[0], c[1]
+        mu = c[2] if len(c) == 3 else None
+        if not isinstance(name, str) or not name:
+            raise InvalidInputError(f"contact frame names must be non-empty strings, got {name!r}")
+        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or int(dim) not in CONTACT_DIMS:
+            raise InvalidInputError(f"contact {name!r}: dim must be 3 (point) or 6 (surface, grasp), "
+                                    f"got {dim!r}")
+        if mu is not None:
+            if isinstance(mu, bool) or not isinstance(mu, (int, float, np.floating, np.integer)) \
+                    or not (math.isfinite(float(mu)) and float(mu) > 0):
+                raise InvalidInputError(f"contact {name!r}: friction must be a positive number or "
+                                        f"None, got {mu!r}")
+            mu = float(mu)
+        out.append((name, int(dim), mu))
+    names = [n for n, _, _ in out]
+    if len(set(names)) != len(names):
+        raise InvalidInputError(f"duplicate contact frames: {names}")
+    return out
+
+
+def _contacts_metadata(contacts: list[tuple[str, int, float | None]]) -> dict[str, str]:
+    import json
+
+    return {
+        "contacts": json.dumps([{"frame": n, "dim": d, "friction": mu} for n, d, mu in contacts]),
+        "rows": str(sum(d for _, d, _ in contacts)),
+        "convention": "lambda stacked in this order, [force; moment] per contact in the contact "
+                      "frame (normal +z), N and N m",
+    }
 
 
 def _prepare_output(path: pathlib.Path) -> None:
@@ -847,9 +944,19 @@ class Recorder:
     # ---- API
 
     def begin_run(self, run: str, *, joint_names: Sequence[str],
-                  controllers: Sequence[str]) -> None:
+                  controllers: Sequence[str],
+                  contacts: Sequence[tuple[str, int] | tuple[str, int, float | None]] = ()
+                  ) -> None:
         """Register the channels of a new run. ``joint_names``: the 1-DoF joints of the joint
-        states, in the order of ``joint_positions``; ``controllers``: the controller names."""
+        states, in the order of ``joint_positions``; ``controllers``: the controller names.
+
+        ``contacts``: the run's contacts, in the order of the stacked contact forces λ, as
+        ``(frame, dim)`` or ``(frame, dim, friction)``: frame name, rows of the contact force
+        (3 for a point contact, 6 for surface / grasp) and the friction coefficient μ (None or
+        absent: unknown, e.g. a grasp). Written right away as the metadata record
+        ``run/<run>/contacts``; the steps may then carry ``contact_forces`` (and
+        ``cone_violation``). Without contacts nothing is written and the samples'
+        ``contact_forces`` must be None."""
         self._check_open()
         _check_name("run", run)
         if run == "robot_description":
@@ -865,8 +972,12 @@ class Recorder:
         controllers = [_check_name("controller", c) for c in controllers]
         if len(set(controllers)) != len(controllers):
             raise InvalidInputError(f"duplicate controller names: {controllers}")
+        contact_list = _check_contacts(contacts)
+        rows = sum(d for _, d, _ in contact_list) if contact_list else None
 
         st = _Run(run)
+        st.contacts = contact_list
+        st.contact_rows = rows
         st.joint_names = joint_names
         st.controllers = controllers
         st.js_enc = _JointStateEncoder(joint_names)
@@ -886,8 +997,11 @@ class Recorder:
             for c in controllers:
                 ch = w.register_channel(topic_controller(run, c), "protobuf", self._schema_ctrl,
                                         {**md, "wbc.stream": "controller", "wbc.controller": c})
-                st.ctrl[c] = (ch, _ControllerEncoder(c))
+                st.ctrl[c] = (ch, _ControllerEncoder(c, rows))
             self._chunk_bytes += 200 * (3 + len(controllers))
+            if contact_list:
+                self._flush_chunk()
+                w.add_metadata(f"run/{run}/contacts", _contacts_metadata(contact_list))
         except OSError as e:
             raise RecordingError(f"writing {str(self.path)!r} failed: {e.strerror or e}") from e
         finally:
@@ -991,7 +1105,7 @@ class Recorder:
                 f"(the joint_names of begin_run), got {pos.shape[0]}/{vel.shape[0]}/"
                 f"{eff.shape[0]}")
         js_data = st.js_enc.encode(t_ns, pos, vel, eff)
-        plant_data = _encode_plant(plant)
+        plant_data = _encode_plant(plant, st.contact_rows)
         msgs = [(st.tf_ch, tf_data), (st.js_ch, js_data), (st.plant_ch, plant_data)]
         ctrl = st.ctrl
         for s in controllers:

@@ -55,6 +55,8 @@ CONTROLLER_STEP_FIELDS: tuple[tuple[str, int, int, int], ...] = (
     ("damped", 13, _F.TYPE_BOOL, _OPT),
     ("force_ratio", 14, _F.TYPE_DOUBLE, _OPT),
     ("force_angle_rad", 15, _F.TYPE_DOUBLE, _OPT),
+    ("contact_forces", 16, _F.TYPE_DOUBLE, _REP),
+    ("cone_violation", 17, _F.TYPE_DOUBLE, _OPT),
 )
 
 PLANT_STATE_FIELDS: tuple[tuple[str, int, int, int], ...] = (
@@ -66,6 +68,7 @@ PLANT_STATE_FIELDS: tuple[tuple[str, int, int, int], ...] = (
     ("kinetic_energy", 6, _F.TYPE_DOUBLE, _OPT),
     ("q", 7, _F.TYPE_DOUBLE, _REP),
     ("v", 8, _F.TYPE_DOUBLE, _REP),
+    ("contact_forces", 9, _F.TYPE_DOUBLE, _REP),
 )
 
 PROTO_SOURCE = """\
@@ -89,6 +92,11 @@ message ControllerStep {
   bool damped = 13;                   // damped least squares was used
   double force_ratio = 14;            // |force| / |force_desired| (0 when |force_desired| ~ 0)
   double force_angle_rad = 15;        // angle between force and force_desired [rad]
+  repeated double contact_forces = 16;// contact forces lambda these torques would produce,
+                                      // stacked [force; moment] per contact, contact frame
+                                      // [N, N m]; absent in runs without contacts
+  double cone_violation = 17;         // how far lambda is outside the friction cones [N]
+                                      // (0 inside); absent in runs without contacts
 }
 
 // State of the simulated robot at one step (topic /<run>/plant).
@@ -101,6 +109,9 @@ message PlantState {
   double kinetic_energy = 6;          // [J]
   repeated double q = 7;              // configuration (pinocchio order)
   repeated double v = 8;              // generalized velocity (pinocchio order)
+  repeated double contact_forces = 9; // the simulator's contact forces lambda, stacked
+                                      // [force; moment] per contact, contact frame [N, N m];
+                                      // absent in runs without contacts
 }
 """
 

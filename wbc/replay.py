@@ -48,6 +48,7 @@ from wbc.exceptions import InvalidInputError, InvalidRecordingError, RecordingEr
 __all__ = [
     "APPLICATION_ID",
     "CONTROLLER_COLORS",
+    "ContactSeries",
     "ControllerSeries",
     "PANELS",
     "ReplayResult",
@@ -55,6 +56,8 @@ __all__ = [
     "Series",
     "WebViewer",
     "build_blueprint",
+    "contact_components",
+    "contact_names",
     "controller_color",
     "default_rrd_path",
     "extract_series",
@@ -116,6 +119,9 @@ PANELS: dict[str, tuple[str, str]] = {
     "solve_time": ("solve time", "ms"),
     "momentum_linear": ("linear momentum ‖p‖ of the robot", "kg·m/s"),
     "momentum_angular": ("angular momentum ‖L‖ of the robot (about its CoM)", "kg·m²/s"),
+    "contact_normal": ("contact normal force f_n", "N"),
+    "contact_friction": ("contact ‖f_t‖ / f_n against μ (inside the cone: below μ)", "-"),
+    "cone_violation": ("friction-cone violation of the controller's λ", "N"),
 }
 
 
@@ -137,6 +143,7 @@ class ControllerSeries:
     solve_time_s: np.ndarray
     limits_hit_count: np.ndarray
     fallback: np.ndarray
+    cone_violation: np.ndarray | None = None  # (N,) N; None: the run has no contacts
 
     @property
     def label(self) -> str:
@@ -172,12 +179,47 @@ class RunSeries:
 
 
 @dataclass
+class ContactSeries:
+    """One contact of one run: the simulator's contact force λ at the frame ``contact``
+    (its frame's axes, normal +z), as the normal force and the friction ratio."""
+
+    run: str
+    driver: str
+    contact: str
+    dim: int
+    friction: float  # μ, NaN when not recorded
+    time: np.ndarray
+    normal: np.ndarray  # f_n = λ_z, N
+    friction_ratio: np.ndarray  # ‖(λ_x, λ_y)‖ / f_n; NaN where f_n <= 0
+
+    @property
+    def color(self) -> tuple[int, int, int]:
+        return controller_color(self.driver)
+
+    @property
+    def label(self) -> str:
+        return self.run if self.run == self.driver else f"{self.run} (driven by {self.driver})"
+
+
+def contact_components(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3 or 6) contact forces -> (normal force λ_z, ‖(λ_x, λ_y)‖ / λ_z), the ratio NaN where
+    the normal force is not positive (the contact pulls, or is not recorded)."""
+    lam = np.asarray(lam, dtype=np.float64)
+    fn = lam[:, 2].copy()
+    ft = np.hypot(lam[:, 0], lam[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(fn > 0, ft / np.where(fn > 0, fn, 1.0), np.nan)
+    return fn, ratio
+
+
+@dataclass
 class Series:
     controllers: list[ControllerSeries]
     runs: list[RunSeries]
     joint_labels: list[str]  # one per torque column
     force_axes: list[int | None]  # task force column -> world axis 0..2 (None: not linear)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    contacts: list[ContactSeries] = field(default_factory=list)  # per run, per contact
 
 
 def _driver_of(run: Any) -> str:
@@ -315,12 +357,24 @@ def extract_series(recording: Any) -> Series:
             iterations=_f(d.get("iterations", ()), n),
             solve_time_s=_f(d.get("solve_time_s", ()), n),
             limits_hit_count=_f(d.get("limits_hit_count", ()), n),
-            fallback=np.asarray(d.get("fallback", np.zeros(n, bool)), dtype=bool).reshape(-1)))
+            fallback=np.asarray(d.get("fallback", np.zeros(n, bool)), dtype=bool).reshape(-1),
+            cone_violation=(_f(d.get("cone_violation", ()), n) if getattr(run, "contacts", None)
+                            else None)))
+    contacts: list[ContactSeries] = []
+    for run, rs in zip(runs, run_series, strict=True):
+        for ci in getattr(run, "contacts", ()) or ():
+            lam = np.asarray(run.plant.get("contact_forces", np.zeros((run.n_steps, 0))))
+            if lam.ndim != 2 or lam.shape[1] < ci.stop:
+                continue
+            fn, ratio = contact_components(lam[:, ci.start:ci.stop])
+            contacts.append(ContactSeries(run=run.name, driver=rs.driver, contact=ci.frame,
+                                          dim=ci.dim, friction=float(ci.friction), time=rs.time,
+                                          normal=fn, friction_ratio=ratio))
     k = max((s.tau.shape[1] for s in ctrl_series), default=0)
     m = max((r.force_desired.shape[1] for r in run_series), default=0)
     return Series(controllers=ctrl_series, runs=run_series,
                   joint_labels=_joint_labels(md, runs[0].joint_names, k),
-                  force_axes=force_axes(md, m), metadata=dict(md))
+                  force_axes=force_axes(md, m), metadata=dict(md), contacts=contacts)
 
 
 def task_vectors(forces: np.ndarray, axes: Sequence[int | None]) -> np.ndarray:
@@ -866,6 +920,44 @@ def _log_plots(rr: Any, rec: Any, series: Series, entity_paths: list[str]) -> No
             _series_style(rr, rec, p, rs.color, rs.label, w)
             _send_scalars(rr, rec, p, rs.time, vals)
             entity_paths.append(p)
+    _log_contact_plots(rr, rec, series, entity_paths)
+
+
+def _log_contact_plots(rr: Any, rec: Any, series: Series, entity_paths: list[str]) -> None:
+    """Per contact: the normal force and ‖f_t‖/f_n of every run, μ as a grey line; per
+    controller of a contact run: its cone violation."""
+    order = {r.run: i for i, r in enumerate(series.runs)}
+    mu_done: set[str] = set()
+    for cs in series.contacts:
+        c, r = _esc(cs.contact), _esc(cs.run)
+        w = line_width(order.get(cs.run, 3), 1.2)
+        for key, vals in (("contact_normal", cs.normal), ("contact_friction", cs.friction_ratio)):
+            p = f"/plots/{key}/{c}/{r}"
+            _series_style(rr, rec, p, cs.color, cs.label, w)
+            _send_scalars(rr, rec, p, cs.time, vals)
+            entity_paths.append(p)
+        if math.isfinite(cs.friction) and cs.contact not in mu_done:
+            mu_done.add(cs.contact)
+            p = f"/plots/contact_friction/{c}/mu"
+            _series_style(rr, rec, p, LIMIT_COLOR, f"μ = {cs.friction:g}", width=1.0)
+            _send_scalars(rr, rec, p, cs.time, np.full(cs.time.shape, cs.friction))
+            entity_paths.append(p)
+    for i, ctl in enumerate(series.controllers):
+        if ctl.cone_violation is None:
+            continue
+        p = f"/plots/cone_violation/{_esc(ctl.controller)}"
+        _series_style(rr, rec, p, ctl.color, ctl.label, line_width(i, 1.2))
+        _send_scalars(rr, rec, p, ctl.time, ctl.cone_violation)
+        entity_paths.append(p)
+
+
+def contact_names(series: Series) -> list[str]:
+    """The contacts of the recording's runs, in order of first appearance."""
+    out: list[str] = []
+    for cs in series.contacts:
+        if cs.contact not in out:
+            out.append(cs.contact)
+    return out
 
 
 def _joint_label(series: Series, j: int) -> str:
@@ -910,6 +1002,17 @@ def build_blueprint(series: Series, scene: tuple[np.ndarray, np.ndarray] | None 
     if torques:
         tabs.append(rrb.Grid(*torques, grid_columns=2 if len(torques) <= 8 else 3,
                              name="Joint torques vs limits"))
+    contacts = contact_names(series)
+    if contacts:
+        views = []
+        for c in contacts:
+            views.append(ts("contact_normal", origin=f"/plots/contact_normal/{_esc(c)}",
+                            name=f"{c}: normal force f_n [N]"))
+            views.append(ts("contact_friction", origin=f"/plots/contact_friction/{_esc(c)}",
+                            name=f"{c}: ‖f_t‖ / f_n vs μ"))
+        if any(s.cone_violation is not None for s in series.controllers):
+            views.append(ts("cone_violation"))
+        tabs.append(rrb.Grid(*views, grid_columns=2, name="Contact forces"))
     left = rrb.Vertical(
         rrb.Spatial3DView(origin="/world", name="3-D: robots, end-effector paths, forces",
                           line_grid=rrb.LineGrid3D(visible=True), **eye),

@@ -9,6 +9,7 @@ series that ``wbc replay`` shows, in the same colours (:data:`wbc.replay.CONTROL
         metrics.csv
         force_ratio.png  force_angle.png  tracking_error.png  torques.png
         qp_iterations.png  solve_time.png  momentum.png  ee_path.png
+        contact_forces.png   (only when the runs have contacts)
 """
 
 from __future__ import annotations
@@ -33,11 +34,12 @@ from wbc.replay import (
     RunSeries,
     Series,
     _load,
+    contact_names,
     extract_series,
     line_width,
 )
 
-__all__ = ["IMAGES", "ReportResult", "compute_metrics", "default_report_dir", "write_report"]
+__all__ = ["CONTACT_IMAGE", "IMAGES", "ReportResult", "compute_metrics", "default_report_dir", "write_report"]
 
 #: The PNG files of a report: name -> caption.
 IMAGES: dict[str, str] = {
@@ -55,6 +57,12 @@ IMAGES: dict[str, str] = {
     "ee_path": "End-effector path (colour) and target (red) of each run, seen from above (x-y) "
                "and from the side (x-z).",
 }
+
+#: Written only for a recording whose runs have contacts.
+CONTACT_IMAGE = ("contact_forces", "Contact forces of the simulator, per contact (columns): "
+                 "the normal force f_n (top) and the friction ratio ‖f_t‖ / f_n against the "
+                 "friction coefficient μ (bottom, grey dashed: the cone's edge); below, each "
+                 "controller's friction-cone violation (N, 0 inside the cones).")
 
 
 @dataclass
@@ -273,6 +281,51 @@ def _path_plot(path: pathlib.Path, series: Series) -> None:
     _save(fig, path)
 
 
+def _contact_plot(path: pathlib.Path, series: Series) -> None:
+    names = contact_names(series)
+    cones = [cs for cs in series.controllers if cs.cone_violation is not None]
+    nrows = 3 if cones else 2
+    ncols = max(1, len(names))
+    fig, axes = _figure(nrows, ncols, width=max(8.0, 4.0 * ncols), height=2.3 * nrows + 0.6)
+    order = {r.run: i for i, r in enumerate(series.runs)}
+    for j, name in enumerate(names):
+        top, mid = axes[0, j], axes[1, j]
+        mu = math.nan
+        for cs in series.contacts:
+            if cs.contact != name:
+                continue
+            w = line_width(order.get(cs.run, 3))
+            top.plot(cs.time, cs.normal, color=_rgb(cs.color), label=cs.label, linewidth=w)
+            mid.plot(cs.time, cs.friction_ratio, color=_rgb(cs.color), label=cs.label, linewidth=w)
+            if math.isfinite(cs.friction):
+                mu = cs.friction
+                t = cs.time
+        if math.isfinite(mu):
+            mid.plot([t[0], t[-1]] if len(t) else [0, 0], [mu, mu], color=_rgb(LIMIT_COLOR),
+                     linestyle="--", linewidth=1.0, label=f"μ = {mu:g}")
+        top.set_title(f"{name}: {PANELS['contact_normal'][0]} (N)", fontsize=9)
+        mid.set_title(f"{name}: ‖f_t‖ / f_n", fontsize=9)
+        for ax in (top, mid):
+            ax.grid(True, alpha=0.3)
+            ax.tick_params(labelsize=8)
+        mid.legend(loc="best", fontsize=7)
+    if cones:
+        ax = axes[2, 0]
+        for i, cs in enumerate(cones):
+            ax.plot(cs.time, cs.cone_violation, color=_rgb(cs.color), label=cs.label,
+                    linewidth=line_width(i))
+        ax.set_title(f"{PANELS['cone_violation'][0]} (N)", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+        for j in range(1, ncols):
+            axes[2, j].set_visible(False)
+            axes[1, j].tick_params(labelbottom=True)  # the panel above is its column's last
+            axes[1, j].set_xlabel("simulation time (s)", fontsize=8)
+    for c in range(ncols):
+        axes[-1, c].set_xlabel("simulation time (s)", fontsize=8)
+    _save(fig, path)
+
+
 def _controller_items(series: Series, attr: str, scale: float = 1.0):
     return [(cs.label, cs.color, cs.time, getattr(cs, attr) * scale) for cs in series.controllers]
 
@@ -291,6 +344,9 @@ def _write_images(directory: pathlib.Path, series: Series) -> dict[str, pathlib.
                    logy=True)
         _momentum_plot(out["momentum"], series)
         _path_plot(out["ee_path"], series)
+        if series.contacts:
+            out[CONTACT_IMAGE[0]] = directory / f"{CONTACT_IMAGE[0]}.png"
+            _contact_plot(out[CONTACT_IMAGE[0]], series)
     return out
 
 
@@ -368,7 +424,8 @@ def _markdown(recording: Any, series: Series, metrics: list[dict[str, Any]],
               "that run. Also in `metrics.csv`.", "", _markdown_table(metrics), ""]
     lines += ["## Plots", ""]
     for key, path in images.items():
-        lines += [f"### {key.replace('_', ' ')}", "", IMAGES[key], "",
+        caption = IMAGES.get(key) or (CONTACT_IMAGE[1] if key == CONTACT_IMAGE[0] else "")
+        lines += [f"### {key.replace('_', ' ')}", "", caption, "",
                   f"![{key}]({path.name})", ""]
     lines += ["---", "", "Colours: one per controller everywhere (also in `wbc replay`): "
               + ", ".join(f"{cs.controller} = rgb{cs.color}" for cs in series.controllers) + ".", ""]
