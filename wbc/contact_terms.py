@@ -317,15 +317,17 @@ class ContactTerms:
 
     @cached_property
     def _task_qr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(U_C, R_C, s): thin QR C = U_C R_C and the singular values of C relative to those of
-        Ĵ = L⁻¹ Jᵀ (the same task without contacts): s_i ≪ 1 means the contacts hold that task
-        direction (nearly) still. Zeros when C has fewer rows than m."""
+        """(U_C, R_C, s): thin QR C = U_C R_C and the singular values of C relative to the
+        Frobenius norm of Ĵ = L⁻¹ Jᵀ (the same task without contacts): s_i ≪ 1 means the contacts
+        hold that task direction (nearly) still. Zeros when C has fewer rows than m."""
         c = self._projected[1]
         m = c.shape[1]
         if c.shape[0] < m:
             return np.zeros((c.shape[0], m)), np.zeros((m, m)), np.zeros(m)
-        u, r = np.linalg.qr(c)
-        top = float(np.linalg.norm(self._whitened[1], 2))
+        qr, tau, _, info = dgeqrf(c)
+        r = np.triu(qr[:m, :m])
+        u, _, info = dorgqr(qr, tau)
+        top = float(np.sqrt(np.einsum("ij,ij->", self._whitened[1], self._whitened[1])))
         s = np.linalg.svd(r, compute_uv=False) / (top if top > 0 else 1.0)
         return u, r, s
 
@@ -408,7 +410,12 @@ class ContactTerms:
         so σ_i is the fraction of a task acceleration direction the torques can produce through
         the contacts (all 1 for a fully actuated, contact-free robot). Scale free."""
         self._check_task()
-        e = linalg.tri_solve(self._task_qr[1], self.actuated_task_map.T, lower=False, trans=True)
+        r_c = self._task_qr[1]
+        lg = self._gram[0]
+        if lg is not None:  # E has the singular values of L_Gᵀ R_C⁻¹ (m × m): EᵀE = R_C⁻ᵀ G_c R_C⁻¹
+            e = linalg.tri_solve(r_c, lg, lower=False, trans=True)
+        else:
+            e = linalg.tri_solve(r_c, self.actuated_task_map.T, lower=False, trans=True)
         return np.linalg.svd(e, compute_uv=False)
 
     def check_rank(self, rcond: float = DEFAULT_RCOND) -> None:
@@ -431,13 +438,28 @@ class ContactTerms:
     # ---------------------------------------------------------------- holding torques
     @cached_property
     def _holding(self) -> tuple[np.ndarray, float]:
+        """(Γ_h, residual): y_h = B̃⁺ r (minimum-norm least squares), Γ_h = L_M y_h.
+
+        Usually B̃ (p × k, p = nv − n_c) has full row rank p ≤ k: then B̃ᵀ = Q R (QR) and
+        y_h = Q R⁻ᵀ r exactly. Otherwise (p > k, or R ill-conditioned) an SVD-based least squares
+        with the relative threshold HOLD_RCOND.
+        """
         b_tilde = self.mass_normalised_actuation
         r = self._projected[2]
+        lm = self.terms.actuated_inertia_cholesky
         if b_tilde.size == 0:
             return np.zeros(self.robot.num_actuated), float(np.linalg.norm(r))
+        p, k = b_tilde.shape
+        if p <= k:
+            qr, tau, _, info = dgeqrf(b_tilde.T)
+            rr = np.triu(qr[:p, :p])
+            if info == 0 and np.abs(rr.diagonal()).min() > 0 and \
+                    linalg.triangular_rcond(rr, lower=False) > 1e3 * HOLD_RCOND:
+                q, _, info = dorgqr(qr, tau)
+                y = q @ linalg.tri_solve(rr, r, lower=False, trans=True)
+                return lm @ y, float(np.linalg.norm(b_tilde @ y - r))
         y, *_ = np.linalg.lstsq(b_tilde, r, rcond=HOLD_RCOND)
-        residual = float(np.linalg.norm(b_tilde @ y - r))
-        return self.terms.actuated_inertia_cholesky @ y, residual
+        return lm @ y, float(np.linalg.norm(b_tilde @ y - r))
 
     @property
     def holding_torques(self) -> np.ndarray:
