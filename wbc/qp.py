@@ -186,6 +186,8 @@ _PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-6, "eps_rel": 0.0, "max_ite
 """ProxSuite settings (on the scaled problem): the polish makes the answer exact, so the backend
 only has to find the active set."""
 
+_NONE = np.zeros(0, dtype=np.intp)  # no active limit
+
 _BIG = 1e20  # stands for an infinite bound for backends that want finite numbers
 
 _MSG_SKIPPED = "the ideal torques are within the limits: they are the QP optimum (backend not called)"
@@ -404,7 +406,7 @@ class QPController:
 
         ideal = pb.ideal(force, tau0, self.damping)
         lim = self._limit_data(lower, upper)
-        if pb.overflow is None and tau0 is not None:
+        if pb.overflow is None and tau0 is not None and not tau0 @ tau0 <= lim.absurd2:
             big = float(np.abs(tau0).max(initial=0.0))
             if big > lim.absurd:
                 top = float(np.abs(ideal).max(initial=0.0)) or 1.0
@@ -412,13 +414,19 @@ class QPController:
         if pb.overflow is not None:
             return self._too_large(start, force, tau0, pb, t, q, v)
         if self.shortcut and not pb.damped:
-            out = ideal > upper
-            out |= ideal < lower
-            if not out.any():
+            near = ideal >= lim.hi_at
+            near |= ideal <= lim.lo_at
+            if not near.any():  # strictly within the limits (the common case)
+                inside, active = True, _NONE
+            else:
+                out = ideal > upper
+                out |= ideal < lower
+                inside, active = not out.any(), near.nonzero()[0]
+            if inside:
                 # the unconstrained optimum is feasible, hence the QP's optimum: no backend call
                 self._side = None
                 return Solution(ideal, _Force(pb, ideal), force.copy(), _st.SOLVED, SKIPPED,
-                                solver=self.solver, active_limits=lim.at_limits(ideal),
+                                solver=self.solver, active_limits=active.copy(),
                                 _acceleration=_Acceleration(t, q.copy(), v.copy(), ideal),
                                 message=_MSG_SKIPPED, polished=True,
                                 total_time=time.perf_counter() - start)
@@ -555,11 +563,7 @@ class QPController:
         if not pb.damped:
             # the active-set method (:class:`_ActiveSet`) from the backend's active set
             try:
-                solver = self._as
                 lim = self._limit_data(self.torque_lower, self.torque_upper)
-                if solver is None:
-                    solver = self._as = _ActiveSet(pb, force, tau0, ideal, lim,
-                                                   self.exact_force)
                 tau = np.minimum(np.maximum(z * sd, lim.lower), lim.upper)
                 side = np.zeros(tau.size, dtype=np.int8)
                 near = 1e-6 * max(float(abs(tau).max()), lim.xtol)
@@ -569,6 +573,14 @@ class QPController:
                     ztol = 1e-6 * max(float(abs(zdual).max()), 1e-300)
                     side[(zdual > ztol) & (lim.upper < np.inf)] = 1
                     side[(zdual < -ztol) & (lim.lower > -np.inf)] = -1
+                if not side.any() and not (ideal > lim.ubt).any() and not (ideal < lim.lbt).any():
+                    # no limit held and the ideal torques within the limits: they are the
+                    # optimum (what the active-set method returns from an empty working set)
+                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sd
+                solver = self._as
+                if solver is None:
+                    solver = self._as = _ActiveSet(pb, force, tau0, ideal, lim,
+                                                   self.exact_force)
                 out = solver.run(side, 3 * side.size + 10)
             except (LinAlgError, ValueError):
                 out = None
@@ -788,18 +800,16 @@ class _Problem:
     def Ya(self) -> np.ndarray:
         """Y_a = (A⁻¹ Jᵀ)_a, k × m: Y_aᵀ Γ = Dᵀ R Γ is the task acceleration of Γ."""
         if self._Ya is None:
-            t = self.t
-            y = t.__dict__.get("ainv_jt")  # Y = A⁻¹ Jᵀ if the terms already hold it
-            if y is not None:
-                self._Ya = y[t.robot.actuated_dofs]
-            else:  # Y_a = M⁻¹ L_M D = L_M⁻ᵀ D
-                self._Ya = _tri_solve(t.actuated_inertia_cholesky, t.actuated_task_map, lower=1,
-                                      trans=1)
+            self._Ya = self.t._ya
         return self._Ya
 
     def _metric(self) -> None:
         """L_c (Λ⁻¹ = L_c L_cᵀ), or a pseudo-inverse square root when J A⁻¹ Jᵀ is singular."""
         lam_inv = self.t.inverse_task_inertia
+        c = self.t._lambda_inv_factor  # rcond ≥ 1e-7 implies the diagonal test below
+        if c is not None:
+            self._Lc, self._pinv = c, None
+            return
         c, info = dpotrf(lam_inv, lower=1, clean=1)
         if info == 0 and np.isfinite(c).all() and c.diagonal().min() > 1e-8 * c.diagonal().max():
             self._Lc, self._pinv = c, None
@@ -890,7 +900,39 @@ class _Problem:
 
     # ---------------------------------------------------------------- the ε-QP
     def hessian_gradient(self, force, tau0):
-        """H = Pᵀ P + ε H₂ and g = −Pᵀ p + ε g₂ of ½ Γᵀ H Γ + gᵀ Γ (module docstring)."""
+        """H = Pᵀ P + ε H₂ and g = −Pᵀ p + ε g₂ of ½ Γᵀ H Γ + gᵀ Γ (module docstring).
+
+        With L_c and L_G (X of full rank), from m × m blocks: Pᵀ P = Y_a Λ Y_aᵀ, W_E W_Eᵀ =
+        Y_a G⁻¹ Y_aᵀ and Pᵀ p = Y_a F, so H = ε Φ + Y_a (Λ − ε G⁻¹) Y_aᵀ and
+        g = −Y_a (F − ε G⁻¹ Y_aᵀ Γ₀) − ε Φ Γ₀; ε = weight · trace(Λ G).
+        """
+        if self._Lc is None and self._pinv is None:
+            self._metric()
+        if self._Lc is not None and self._lg is not None:
+            t = self.t
+            eye = _EYE.get(self.rank)
+            if eye is None:
+                eye = _EYE[self.rank] = np.eye(self.rank)
+            lam, _ = dpotrs(self._Lc, eye, lower=1)
+            ginv, _ = dpotrs(self._lg, eye, lower=1)
+            if self._WE is None:
+                trace = float(np.einsum("ij,ji->", lam, t._dtd))
+                self._eps = self._weight * (trace if trace > 0 else 1.0)
+            eps = self._eps
+            ya = self.Ya
+            lam -= eps * ginv
+            H = ya @ (lam @ ya.T)
+            phi = t.actuated_inverse_inertia
+            H += eps * phi
+            H += H.T
+            H *= 0.5
+            if tau0 is None:
+                g = ya @ force
+            else:
+                g = ya @ (force - eps * (ginv @ (ya.T @ tau0)))
+                g += eps * (phi @ tau0)
+            g *= -1.0
+            return H, g
         P = self.P
         H2, g2 = self.secondary(tau0)
         eps = self._eps
@@ -907,6 +949,9 @@ class _Problem:
     def equality(self, force):
         """X Γ = F_d as P Γ = p (m rows, in the Λ⁻¹ metric)."""
         return self.P, self.p(force)
+
+
+_EYE: dict[int, np.ndarray] = {}
 
 
 def _cho_solve(c, b):
@@ -951,7 +996,8 @@ _PDAS_ROUNDS = 3
 class _Limits:
     """Tolerances of the active-set method and of ``active_limits`` for one pair of limits."""
 
-    __slots__ = ("lower", "upper", "key", "finite", "xtol", "lbt", "ubt", "lo_at", "hi_at", "absurd")
+    __slots__ = ("lower", "upper", "key", "finite", "xtol", "lbt", "ubt", "lo_at", "hi_at", "absurd",
+                 "absurd2")
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray):
         self.lower, self.upper = lower, upper
@@ -970,6 +1016,7 @@ class _Limits:
                               np.inf)
         # a Γ₀ beyond this is absurd (ABSURD_RATIO times the largest finite limit, at least 1)
         self.absurd = ABSURD_RATIO * max(float(mags.max()) if mags.size else 0.0, 1.0)
+        self.absurd2 = self.absurd * self.absurd
 
     def at_limits(self, tau: np.ndarray) -> np.ndarray:
         """Indices where tau is at its lower or upper limit (to 1e-9 relative)."""
@@ -1018,7 +1065,7 @@ class _ActiveSet:
         if pb.rc >= _GRAM_RCOND:
             # E = D L_G⁻ᵀ is orthonormal to 1e-16 / rcond(L_G)² ≤ 1e-12: U = L_M E from the
             # Gram factor the ideal torques used
-            ut, info = dtrtrs(pb._lg, (lm @ d).T, lower=1)
+            ut, info = dtrtrs(pb._lg, t._jhat_t.T, lower=1)  # L_G⁻¹ (L_M D)ᵀ
             if info != 0:
                 raise LinAlgError(f"singular Gram factor (LAPACK dtrtrs info={info})")
             u = ut.T
@@ -1041,9 +1088,9 @@ class _ActiveSet:
                 r0 = _tri_solve(lm, tau0, lower=1)
                 r0 -= e @ (e.T @ r0)
                 ideal += lm @ r0
-        mm = lm @ lm.T
+        mm = t.actuated_inertia  # M = L_M L_Mᵀ (shared with the terms)
         self.tol_piv = _PIVOT_RATIO * mm.diagonal()  # on the pivots², against diag(M)
-        mm -= u @ u.T
+        mm = mm - u @ u.T
         self.N, self.nullity = mm, ideal.size - m  # N = M − U Uᵀ, of rank k − m
         self.pb, self.ideal, self.tau0, self.lm, self.exact, self.force = (
             pb, ideal, tau0, lm, exact, force)
