@@ -597,15 +597,7 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
             kkt[:k, :k] = H
             kkt[:k, k:] = A.T
             kkt[k:, :k] = A
-            rhs = np.concatenate((-g, b_all[idx]))
-            try:  # LU first; least squares when the working rows are dependent (singular KKT)
-                sol = np.linalg.solve(kkt, rhs)
-                ok = np.isfinite(sol).all() and np.abs(kkt @ sol - rhs).max() <= 1e-10 * max(
-                    1.0, float(np.abs(rhs).max()), float(np.abs(kkt).max() * np.abs(sol).max()))
-            except np.linalg.LinAlgError:
-                ok = False
-            if not ok:
-                sol, *_ = np.linalg.lstsq(kkt, rhs, rcond=1e-14)
+            sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b_all[idx])), rcond=1e-14)
             x, mult = sol[:k], sol[k:]
         if not np.isfinite(x).all():
             return None
