@@ -502,6 +502,10 @@ class ContactQPController:
             better = _polish(mats, tau, duals, n_in)
             if better is not None:
                 tau, polished = better, True
+        if not polished:
+            worst = mats.violation(tau)
+            message = (f"ProxSuite's answer (not polished: no verified active set); largest "
+                       f"constraint violation {worst:.3g} N")
         return tau, status, name, iters, elapsed, polished, message
 
     # ------------------------------------------------------------------ results and fallbacks
