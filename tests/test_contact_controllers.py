@@ -1,0 +1,100 @@
+"""Contact-aware controllers: the generalized transpose refused, holding, posture, QP vs ideal."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wbc.contact_controllers import make_contact_controllers
+from wbc.contact_plant import build_contact_plant, contact_initial_state
+from wbc.exceptions import InvalidInputError, UndefinedMappingError
+from wbc.scenario import load_scenario
+from wbc.simulation import build_robot, scenario_task
+from wbc.terms import TaskTerms
+
+
+@pytest.fixture(scope="module")
+def standing():
+    sc = load_scenario("humanoid_standing_push")
+    robot = build_robot(sc)
+    task = scenario_task(sc)
+    q, v = contact_initial_state(robot, sc)
+    return sc, robot, task, q, v
+
+
+def test_generalized_transpose_is_refused_with_contacts(standing):
+    sc, robot, task, _, _ = standing
+    with pytest.raises(UndefinedMappingError, match="momentum"):
+        make_contact_controllers(["generalized_transpose"], robot, task, sc.contacts)
+
+
+def test_unknown_controller_and_missing_posture(standing):
+    sc, robot, task, _, _ = standing
+    with pytest.raises(InvalidInputError, match="valid with contacts"):
+        make_contact_controllers(["pid"], robot, task, sc.contacts)
+    with pytest.raises(InvalidInputError, match="posture"):
+        make_contact_controllers(["ideal"], robot, task, sc.contacts, null_stiffness=1.0)
+
+
+def test_ideal_holds_the_standing_humanoid_still(standing):
+    """With F = 0 the holding torques keep the robot at rest: no motion in 0.3 s, cones respected."""
+    sc, robot, task, q0, v0 = standing
+    ctrl = make_contact_controllers(["ideal"], robot, task, sc.contacts)["ideal"]
+    plant = build_contact_plant(robot, sc, q0)
+    q, v = q0.copy(), v0.copy()
+    for _ in range(300):
+        cmd = ctrl.command(TaskTerms(robot, q, task, v), v, np.zeros(task.dim))
+        q, v = plant.step(q, v, robot.full_torque(cmd.tau_applied))
+    assert np.abs(v).max() < 1e-6
+    assert np.abs(q - q0).max() < 1e-6
+    # the contact forces the controller predicts are those of the plant, and they carry the weight
+    np.testing.assert_allclose(cmd.contact_forces, plant.contact_forces, rtol=1e-6, atol=1e-6)
+    weight = sum(robot.model.inertias[j].mass for j in range(robot.model.njoints)) * 9.81
+    assert cmd.contact_forces[[2, 8]].sum() == pytest.approx(weight, rel=1e-6)
+    assert cmd.cone_violation == 0.0
+
+
+def test_forces_are_produced_and_qp_equals_ideal_when_nothing_binds(standing):
+    sc, robot, task, q, v = standing
+    ctrls = make_contact_controllers(["ideal", "qp"], robot, task, sc.contacts,
+                                     null_damping=sc.null_damping)
+    terms = TaskTerms(robot, q, task, v)
+    fd = np.array([5.0, -2.0, 3.0])
+    ideal = ctrls["ideal"].command(terms, v, fd)
+    qp = ctrls["qp"].command(terms, v, fd)
+    np.testing.assert_allclose(ideal.force, fd, atol=1e-8)
+    assert ideal.limits_hit.size == 0 and ideal.cone_violation == 0.0
+    np.testing.assert_allclose(qp.tau, ideal.tau, rtol=0, atol=1e-9 * np.abs(ideal.tau).max())
+    assert not qp.fallback
+
+
+def test_qp_keeps_the_contacts_inside_their_cones_where_ideal_does_not(standing):
+    """A sideways push on a slippery floor (μ = 0.05): the ideal torques would make the soles slip,
+    the QP's keep them in their friction pyramids and still produce the force exactly."""
+    sc, robot, task, q, v = standing
+    slippery = [dataclasses.replace(c, friction=0.05) for c in sc.contacts]
+    ctrls = make_contact_controllers(["ideal", "qp"], robot, task, slippery)
+    terms = TaskTerms(robot, q, task, v)
+    fd = np.array([0.0, 150.0, 0.0])
+    ideal = ctrls["ideal"].command(terms, v, fd)
+    qp = ctrls["qp"].command(terms, v, fd)
+    assert ideal.limits_hit.size == 0 and ideal.cone_violation > 1.0
+    assert not qp.fallback and qp.limits_hit.size == 0
+    assert qp.cone_violation < 1e-6
+    np.testing.assert_allclose(qp.force, fd, atol=1e-6 * 150)
+
+
+def test_posture_spring_brings_a_joint_back(standing):
+    sc, robot, task, q0, v0 = standing
+    ctrl = make_contact_controllers(["ideal"], robot, task, sc.contacts, null_damping=10.0,
+                                    null_stiffness=25.0, posture=q0)["ideal"]
+    plant = build_contact_plant(robot, sc, q0)
+    j = robot.model.idx_qs[robot.model.getJointId("left_elbow")]
+    q, v = q0.copy(), v0.copy()
+    q[j] += 0.2
+    for _ in range(1500):
+        cmd = ctrl.command(TaskTerms(robot, q, task, v), v, np.zeros(task.dim))
+        q, v = plant.step(q, v, robot.full_torque(cmd.tau_applied))
+    assert abs(q[j] - q0[j]) < 0.02  # 10 % of the offset after 1.5 s (time constant 0.2 s)
