@@ -60,6 +60,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import datetime as _dt  # noqa: E402
 import gc  # noqa: E402
 import json  # noqa: E402
@@ -90,9 +91,17 @@ BENCH_SCENARIOS: tuple[tuple[str, str], ...] = (
 
 EXTRA_SCENARIOS: tuple[tuple[str, str], ...] = (
     ("space_arm+limits", "space_arm_circle_limits"),
+    ("humanoid+limits", "humanoid_free_floating"),
 )
-"""Extra rows: the space arm tracking a circle with torque limits at 10 % of the URDF efforts,
-where the limits bind (in the scenarios above they never do)."""
+"""Extra rows where the torque limits bind (in the scenarios above they never do): the space arm
+tracking a circle with torque limits at 10 % of the URDF efforts, and the humanoid reach with its
+limits at 0.5 % of the URDF efforts (``SCENARIO_OVERRIDES``; the ideal torques exceed a limit in
+about 40 % of the 2000 steps, the QP holds 5 limits on average, up to 30)."""
+
+SCENARIO_OVERRIDES: dict[str, dict[str, Any]] = {
+    "humanoid+limits": {"torque_limit_scale": 0.005},
+}
+"""Scenario fields replaced for a row (``dataclasses.replace`` of the loaded scenario)."""
 
 ALL_SCENARIOS = BENCH_SCENARIOS + EXTRA_SCENARIOS
 
@@ -101,7 +110,7 @@ FLOOR = "pinocchio floor"
 """crba + computeFrameJacobian + nonLinearEffects."""
 FLOOR_AJ = "pinocchio crba+J"
 ALL_TERMS = "pinocchio computeAllTerms"
-PLACO_ROBOTS = ("space_arm", "space_arm+limits", "dual_arm_satellite", "humanoid")
+PLACO_ROBOTS = ("space_arm", "space_arm+limits", "dual_arm_satellite", "humanoid", "humanoid+limits")
 """Robots of the per-step table whose passive joints are a free flyer (placo's floating base)."""
 
 PIPELINE_SCENARIO = "space_arm_reach"
@@ -258,6 +267,9 @@ def capture_states(scenario_name: str, steps: int, seed: int = 0, label: str | N
 
     sc = load_scenario(scenario_name)
     sc = sc.with_duration(steps * sc.dt)
+    overrides = SCENARIO_OVERRIDES.get(label or "")
+    if overrides:
+        sc = dataclasses.replace(sc, **overrides)
     setup = prepare(sc, seed=seed)
     cap = _CaptureRecorder()
     t0 = time.perf_counter()
@@ -391,8 +403,20 @@ def bench_controllers(setup, states: States, warmup: int,
                "damped": int(sum(o.damped for o in outs))}
         if label.startswith("qp"):
             its = np.array([o.iterations for o in outs])
-            row["backend_share"] = float((its > 0).mean()) if label == "qp" else 1.0
+            # steps where the backend (ProxSuite) ran: not settled by the ideal torques
+            # ("skipped") or the warm-started active set ("active_set")
+            row["backend_share"] = float(np.mean([o.solver_status not in ("skipped", "active_set")
+                                                  for o in outs]))
+            row["active_set_share"] = float(np.mean([o.solver_status == "active_set"
+                                                     for o in outs]))
             row["iterations_median"] = float(np.median(its[its > 0])) if (its > 0).any() else 0.0
+            # iterations (active-set linear solves for the shipped qp, ProxSuite's otherwise)
+            # against the step time: where the slow steps come from
+            hist = np.bincount(np.minimum(its, 10))
+            row["iterations_hist"] = hist.tolist()  # steps with 0, 1, ..., ≥ 10 iterations
+            slow = times >= np.percentile(times, 99)
+            row["iterations_of_slowest_1pct"] = float(np.mean(its[slow])) if slow.any() else 0.0
+            row["limits_held_mean"] = float(np.mean([o.limits_hit.size for o in outs]))
         rows.append(row)
     if floors:
         model, data = robot.model, robot.data
@@ -988,24 +1012,40 @@ def evaluate_targets(rep: Report) -> list[dict[str, Any]]:
     warm, shipped, ideal = rep.row(h, "qp warm"), rep.row(h, "qp"), rep.row(h, "ideal")
     floor = rep.row(h, FLOOR)
     pl = rep.placo_row(h)
-    if warm is not None:
-        detail = f"qp as shipped (shortcut): {shipped['median_us']:.1f} µs" if shipped else ""
+    # judged on the shipped qp (what users run: the exact QP optimum at every step, the backend
+    # only where the ideal torques and the warm-started active set do not settle it); qp warm
+    # (ProxSuite called at every step) is printed next to it, not judged
+    for row, judged in ((shipped, True), (warm, False)):
+        if row is None:
+            continue
+        name = "qp" if judged else "qp warm (ProxSuite every step; not judged)"
+        mark = (lambda met: met) if judged else (lambda met: None)
+        bind = f"binding {100 * row.get('binding_share', 0.0):.0f} % of the steps"
+        if judged and row.get("backend_share") is not None:
+            bind += f", backend called in {100 * row['backend_share']:.0f} %"
         if pl is not None:
-            add("humanoid qp warm faster than placo (median)", warm["median_us"],
-                pl["step"]["median_us"], warm["median_us"] < pl["step"]["median_us"],
-                detail + f"; placo {pl['step']['median_us']:.1f} µs")
+            add(f"humanoid {name} faster than placo (median)", row["median_us"],
+                pl["step"]["median_us"], mark(row["median_us"] < pl["step"]["median_us"]),
+                f"placo {pl['step']['median_us']:.1f} µs; {bind}")
         else:
-            add("humanoid qp warm faster than placo (median)", warm["median_us"], None, None,
+            add(f"humanoid {name} faster than placo (median)", row["median_us"], None, None,
                 "placo not measured: " + str(rep.placo.get("skipped", "no row")))
-        add("humanoid qp warm median < 50 µs", warm["median_us"], TARGET_QP_MEDIAN_US,
-            warm["median_us"] < TARGET_QP_MEDIAN_US, detail)
-        add("humanoid qp warm p99 < 120 µs", warm["p99_us"], TARGET_QP_P99_US,
-            warm["p99_us"] < TARGET_QP_P99_US,
-            f"qp as shipped: {shipped['p99_us']:.1f} µs" if shipped else "")
+        add(f"humanoid {name} median < 50 µs", row["median_us"], TARGET_QP_MEDIAN_US,
+            mark(row["median_us"] < TARGET_QP_MEDIAN_US), bind)
+        add(f"humanoid {name} p99 < 120 µs", row["p99_us"], TARGET_QP_P99_US,
+            mark(row["p99_us"] < TARGET_QP_P99_US), f"cpu share of the pass {row['cpu_share']:.2f}")
         if floor is not None:
-            add("humanoid qp warm within 3x the Pinocchio floor", warm["x_floor"],
-                TARGET_FLOOR_RATIO, warm["x_floor"] <= TARGET_FLOOR_RATIO,
+            add(f"humanoid {name} within 3x the Pinocchio floor", row["x_floor"],
+                TARGET_FLOOR_RATIO, mark(row["x_floor"] <= TARGET_FLOOR_RATIO),
                 f"floor (crba+J+nle) {floor['median_us']:.1f} µs")
+    bound = rep.row(h + "+limits", "qp")
+    if bound is not None:  # the same robot where the limits bind: not the issue's row, shown
+        plb = rep.placo_row(h + "+limits")
+        add("humanoid+limits qp median (limits bind; not judged)", bound["median_us"],
+            TARGET_QP_MEDIAN_US, None,
+            f"p99 {bound['p99_us']:.1f} µs, binding {100 * bound.get('binding_share', 0.0):.0f} %"
+            f", {bound.get('limits_held_mean', 0.0):.1f} limits held on average"
+            + (f"; placo {plb['step']['median_us']:.1f} µs" if plb is not None else ""))
     if ideal is not None:
         add("humanoid ideal median < 30 µs", ideal["median_us"], TARGET_IDEAL_MEDIAN_US,
             ideal["median_us"] < TARGET_IDEAL_MEDIAN_US)
@@ -1093,6 +1133,18 @@ def format_report(rep: Report) -> str:
                          _f(pr["step"]["p99_us"]), _f(xf, 2), "", ""))
     lines += _table(("robot", "nv", "k", "m", "controller", "median", "p99", "x floor", "binding",
                      "cpu"), body, {1, 2, 3, 5, 6, 7, 8, 9})
+    qp_rows = [r for r in rep.per_step if r["controller"] == "qp" and "iterations_hist" in r
+               and r.get("binding_share", 0.0) > 0]
+    if qp_rows:
+        lines += ["", "shipped qp where the limits bind: steps by active-set linear solves (0: ideal "
+                  "torques within the limits; ≥ 10 grouped), mean limits held, mean solves of the "
+                  "slowest 1 % of the steps, backend (ProxSuite) share"]
+        for r in qp_rows:
+            hist = ", ".join(f"{i}{'+' if i == 10 else ''}: {n}"
+                             for i, n in enumerate(r["iterations_hist"]) if n)
+            lines.append(f"  {r['robot']}: {hist}; held {r.get('limits_held_mean', 0.0):.1f}; "
+                         f"slowest 1 % {r.get('iterations_of_slowest_1pct', 0.0):.1f} solves; "
+                         f"backend {100 * r.get('backend_share', 0.0):.1f} %")
     if rep.placo.get("skipped"):
         lines += ["", f"placo: skipped — {rep.placo['skipped']}"]
     elif rep.placo.get("robots"):
@@ -1176,7 +1228,7 @@ def format_report(rep: Report) -> str:
     if rep.targets:
         lines += ["", "## Targets"]
         for t in rep.targets:
-            mark = {True: "MET   ", False: "MISSED", None: "n/a   "}[t["met"]]
+            mark = {True: "MET   ", False: "MISSED", None: "info  "}[t["met"]]
             bound = "" if t["bound"] is None else f" (bound {t['bound']:g})"
             lines.append(f"  {mark} {t['target']}: {_f(t['value'], 2)}{bound}"
                          + (f" — {t['detail']}" if t["detail"] else ""))

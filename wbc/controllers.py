@@ -41,6 +41,9 @@ class Command:
         solve_time: seconds spent computing the torques (excluding the shared terms).
         fallback: the QP fell back to scaled ideal torques.
         damped: a damped mapping was used at a rank-deficient state.
+        solver_status: the QP's ``Solution.solver_status`` (``"skipped"``: the ideal torques
+            were within the limits, ``"active_set"``: the warm-started active-set method, else
+            the backend's own status); empty for the closed-form mappings.
     """
 
     controller: str
@@ -53,6 +56,7 @@ class Command:
     solve_time: float = 0.0
     fallback: bool = False
     damped: bool = False
+    solver_status: str = ""
 
 
 class Controller:
@@ -167,7 +171,8 @@ class QPControllerAdapter(Controller):
     def _torques(self, terms, v, force):
         sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=terms)
         extra = {"status": str(sol.status), "iterations": int(sol.iterations),
-                 "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False))}
+                 "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False)),
+                 "solver_status": str(sol.solver_status)}
         return np.asarray(sol.tau, dtype=float), extra
 
 

@@ -380,8 +380,16 @@ class QPController:
         robot, task = self.robot, self.task
         k, m = robot.num_actuated, task.dim
         self._as = None
-        q, bad_q = _vector(q, robot.nq, "q (configuration)")
-        v, bad_v = (np.zeros(robot.nv), []) if v is None else _vector(v, robot.nv, "v (velocity)")
+        if terms is not None and q is terms.q:  # validated by compute_terms
+            bad_q = []
+        else:
+            q, bad_q = _vector(q, robot.nq, "q (configuration)")
+        if v is None:
+            v, bad_v = np.zeros(robot.nv), []
+        elif terms is not None and v is terms.v:
+            bad_v = []
+        else:
+            v, bad_v = _vector(v, robot.nv, "v (velocity)")
         force, bad_f = _vector(force_desired, m, "force_desired")
         tau0, bad_t = (None, []) if tau0 is None else _vector(tau0, k, "tau0")
         lower, upper = self.torque_lower, self.torque_upper
