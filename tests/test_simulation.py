@@ -167,7 +167,7 @@ def test_streaming_metrics_match_exact_statistics():
     assert s.mean() == pytest.approx(x.mean(), rel=1e-12)
     assert s.rms() == pytest.approx(np.sqrt((x**2).mean()), rel=1e-12)
     assert (s.low, s.high) == (x.min(), x.max())
-    assert h.counts.nbytes < 2000  # constant memory, whatever the run length
+    assert len(h.counts) == 162 and sum(h.counts) == 20_000  # constant memory, whatever the run length
 
 
 @pytest.mark.parametrize("name", ["space_arm", "planar_space_robot", "humanoid", "two_mass",

@@ -244,13 +244,27 @@ _PACK_D = struct.Struct("<Bd").pack
 _PACK_3D = struct.Struct("<BdBdBd").pack
 
 
-def _ratio_angle(f: np.ndarray, fd: np.ndarray) -> tuple[float, float]:
+def _ratio_angle(f: np.ndarray, fd: np.ndarray, memo: list[Any] | None = None
+                 ) -> tuple[float, float]:
+    """``memo``: [fd, fd.tolist(), ‖fd‖] of the previous call within one step (the controllers
+    of a step share their desired force); updated in place."""
     if f.shape != fd.shape:
         return math.nan, math.nan
     fl = f.tolist()
-    dl = fd.tolist()
+    if memo is not None and memo[0] is fd:
+        dl, nd = memo[1], memo[2]
+    else:
+        dl = fd.tolist()
+        nd = math.hypot(*dl)
+        if memo is not None:
+            memo[0], memo[1], memo[2] = fd, dl, nd
     na = math.hypot(*fl)
-    nd = math.hypot(*dl)
+    if len(fl) == 3 and nd > _FORCE_EPS and na > _FORCE_EPS:  # the common case, unrolled
+        x0, x1, x2 = fl
+        y0, y1, y2 = dl
+        return na / nd, 2.0 * math.atan2(
+            math.hypot(nd * x0 - na * y0, nd * x1 - na * y1, nd * x2 - na * y2),
+            math.hypot(nd * x0 + na * y0, nd * x1 + na * y1, nd * x2 + na * y2))
     if nd <= _FORCE_EPS or na <= _FORCE_EPS:
         if not (na == na and nd == nd):  # NaN input
             return math.nan, math.nan
@@ -465,7 +479,7 @@ class _ControllerEncoder:
             self._hdrs[key] = h
         return h
 
-    def encode(self, s: ControllerSample) -> bytes:
+    def encode(self, s: ControllerSample, memo: list[Any] | None = None) -> bytes:
         fd = s.force_desired
         if not (type(fd) is np.ndarray and fd.dtype == _F8 and fd.ndim == 1):
             fd = _f8(fd, "force_desired")
@@ -483,7 +497,7 @@ class _ControllerEncoder:
             hi = _f8(hi, "tau_upper")
         key = (fd.shape[0], f.shape[0], tau.shape[0], lo.shape[0], hi.shape[0])
         h = self._hdrs.get(key) or self._headers(key)
-        ratio, angle = _ratio_angle(f, fd)
+        ratio, angle = _ratio_angle(f, fd, memo)
         # Fields of fixed size first (driving always present), the variable ones last: any
         # field order is valid protobuf, and this one lets the reader decode in bulk.
         parts = [self.name_driving if s.driving else self.name_not_driving,
@@ -1096,9 +1110,9 @@ class Recorder:
         enc, vals = self._tf_values(st, links)
         tf_data = enc.encode(_pb_timestamp(t_ns), vals)
         nj = st.js_enc.nj
-        pos = _f8(joint_positions, "joint_positions")
-        vel = _f8(joint_velocities, "joint_velocities")
-        eff = _f8(joint_efforts, "joint_efforts")
+        pos = _as_f8(joint_positions, "joint_positions")
+        vel = _as_f8(joint_velocities, "joint_velocities")
+        eff = _as_f8(joint_efforts, "joint_efforts")
         if pos.shape[0] != nj or vel.shape[0] != nj or eff.shape[0] != nj:
             raise InvalidInputError(
                 f"run {run!r}: joint_positions/velocities/efforts must have {nj} entries "
@@ -1108,12 +1122,13 @@ class Recorder:
         plant_data = _encode_plant(plant, st.contact_rows)
         msgs = [(st.tf_ch, tf_data), (st.js_ch, js_data), (st.plant_ch, plant_data)]
         ctrl = st.ctrl
+        memo: list[Any] = [None, None, 0.0]
         for s in controllers:
             c = ctrl.get(s.controller)
             if c is None:
                 raise InvalidInputError(f"run {run!r}: unknown controller {s.controller!r}; "
                                         f"begin_run declared {st.controllers}")
-            msgs.append((c[0], c[1].encode(s)))
+            msgs.append((c[0], c[1].encode(s, memo)))
         step_bytes = _MSG_OVERHEAD * len(msgs)
         for m in msgs:
             step_bytes += len(m[1])

@@ -377,12 +377,12 @@ class _LogHistogram:
     (each quantile within ±6 % of the exact value)."""
 
     def __init__(self) -> None:
-        self.counts = np.zeros(8 * 20 + 2, dtype=np.int64)
+        self.counts = [0] * (8 * 20 + 2)  # a list: one Python increment per sample
         self.n = 0
 
     def add(self, seconds: float) -> None:
         i = 0 if seconds <= 1e-7 else int((math.log10(seconds) + 7.0) * 20.0) + 1
-        self.counts[min(i, self.counts.size - 1)] += 1
+        self.counts[min(i, 8 * 20 + 1)] += 1
         self.n += 1
 
     def quantile(self, p: float) -> float:
@@ -412,7 +412,8 @@ class _MetricsAccumulator:
             self.last_error = error
             if error > self.tol:
                 self.last_above = i
-        nfd = math.sqrt(fd @ fd)
+        hypot = math.hypot
+        nfd = hypot(*fd.tolist())
         driver = self.m.driver
         d = None
         nf = 0.0
@@ -420,8 +421,7 @@ class _MetricsAccumulator:
             if name == driver:
                 d = cmd
             if nfd > 1e-9:
-                f = cmd.force
-                n = math.sqrt(f @ f)
+                n = hypot(*cmd.force.tolist())
                 self.ratio_by[name].add(n / nfd)
                 if d is cmd:
                     nf = n
