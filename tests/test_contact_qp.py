@@ -243,3 +243,18 @@ def test_standing_with_gravity_holds_still(humanoid):
     assert np.abs(qdd).max() < 1e-9
     assert lam[2] + lam[8] == pytest.approx(pin.computeTotalMass(robot.model) * 9.81, rel=1e-9)
     assert sol.holding_residual < 1e-9
+
+
+def test_cannot_hold_and_blocked_task_are_said(humanoid):
+    robot, q = humanoid
+    # one point contact under a floating humanoid: it cannot be held; the solution says so
+    sol = ContactQPController(robot, TASK, Contact("left_sole", "point")).solve(q, None, np.zeros(3))
+    assert sol.holding_residual > 1.0 and "cannot hold the robot still" in sol.message
+    assert np.isfinite(sol.tau).all()
+    # a task frame on a held foot: Λ_t does not exist; flagged fallback with the holding torques
+    qp = ContactQPController(robot, wbc.Task("left_foot"), FEET)
+    sol = qp.solve(q, None, np.ones(3))
+    assert sol.fallback and sol.status == "solver_error" and "hold some task direction" in sol.message
+    ct = compute_contact_terms(robot, q, wbc.Task("left_foot"), FEET)
+    held = np.clip(ct.holding_torques, qp.torque_lower, qp.torque_upper)
+    assert np.array_equal(sol.tau, held) and sol.cone_margin > 0

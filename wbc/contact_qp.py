@@ -93,6 +93,10 @@ FEASIBILITY_TOL = 1e-9
 """Relative tolerance of the constraint checks (box: of the largest finite limit; cones: of the
 largest contact-force component, N)."""
 
+HOLD_FLAG = 1e-6
+"""``holding_residual`` above this fraction of the acceleration at zero torque is said in
+``ContactSolution.message`` (the robot cannot be held still by its contacts and actuators)."""
+
 _PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
 
 _RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 2000}
@@ -380,9 +384,11 @@ class ContactQPController:
         force_in = force.copy()
         try:
             ct = terms if terms is not None else compute_contact_terms(robot, q, task, self.contacts, v)
+        except RedundantContactsError as exc:
+            return self._degenerate(start, None, force_in, exc)
+        try:
             ideal, damped = self._ideal(ct, force, tau0)
-        except (RedundantContactsError, TaskBlockedError) as exc:
-            ct = terms if terms is not None and not isinstance(exc, RedundantContactsError) else None
+        except TaskBlockedError as exc:
             return self._degenerate(start, ct, force_in, exc)
         if not np.isfinite(ideal).all():  # pragma: no cover - force_torques rescales
             ideal = np.zeros(k)
@@ -551,9 +557,14 @@ class ContactQPController:
         else:
             margin, active_cones = float("inf"), np.zeros(0, dtype=int)
         active = _at_limits(tau, lower, upper)
+        residual = float(ct.holding_residual)
+        if self.hold and residual > HOLD_FLAG * max(ct.unheld_acceleration_norm, 1e-300):
+            note = (f"the contacts and actuators cannot hold the robot still (holding_residual "
+                    f"{residual:.3g} of {ct.unheld_acceleration_norm:.3g} √kg·m/s² at zero torque)")
+            kw["message"] = f"{kw['message']}; {note}" if kw.get("message") else note
         return self._done(start, tau=tau, contact_forces=lam, force=force,
                           force_desired=force_desired, cone_margin=margin, active_cones=active_cones,
-                          active_limits=active, holding_residual=float(ct.holding_residual), **kw)
+                          active_limits=active, holding_residual=residual, **kw)
 
     def _done(self, start, **kw) -> ContactSolution:
         return ContactSolution(contacts=self.contacts, total_time=time.perf_counter() - start, **kw)
