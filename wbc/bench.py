@@ -575,15 +575,17 @@ def _child(kind: str, args: dict[str, Any]) -> dict[str, Any]:
     if kind == "replay":
         return run_replay(Path(args["mcap"]), Path(args["rrd"]))
     if kind == "steps":
-        return _profile_loop(args["scenario"], args["controller"], args["steps"], args["reps"])
+        return _profile_loop(args["scenario"], args["controller"], args["steps"], args["reps"],
+                             args.get("label"))
     raise ValueError(f"unknown child {kind!r}")
 
 
-def _profile_loop(scenario: str, controller: str, steps: int, reps: int) -> dict[str, Any]:
+def _profile_loop(scenario: str, controller: str, steps: int, reps: int,
+                  label: str | None = None) -> dict[str, Any]:
     """Per-step loop of one controller over closed-loop states, for a profiler to sample."""
     from .terms import compute_terms
 
-    setup, st = capture_states(scenario, steps)
+    setup, st = capture_states(scenario, steps, label=label)
     robot, task = setup.robot, setup.task
     ctrl = make_variant(controller, robot, task, setup.scenario.null_damping)
     t0 = time.perf_counter()
@@ -605,8 +607,11 @@ def _step_loop(compute_terms, robot, task, ctrl, st: States, reps: int) -> None:
 PROFILES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("humanoid ideal", {"kind": "steps", "scenario": "humanoid_free_floating",
                         "controller": "ideal"}),
+    ("humanoid qp", {"kind": "steps", "scenario": "humanoid_free_floating", "controller": "qp"}),
     ("humanoid qp warm", {"kind": "steps", "scenario": "humanoid_free_floating",
                           "controller": "qp warm"}),
+    ("humanoid+limits qp", {"kind": "steps", "scenario": "humanoid_free_floating",
+                            "controller": "qp", "label": "humanoid+limits"}),
     ("space_arm+limits qp", {"kind": "steps", "scenario": "space_arm_circle_limits",
                              "controller": "qp"}),
     ("pipeline space_arm_reach 10 s", {"kind": "pipeline", "duration": 10.0}),

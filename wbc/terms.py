@@ -40,6 +40,7 @@ import pinocchio as pin
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 from scipy.linalg.lapack import dtrcon as _trcon
+from scipy.linalg.lapack import dtrtri as _trtri
 from scipy.linalg.lapack import dtrtrs as _trtrs
 
 from . import linalg
@@ -362,9 +363,15 @@ class TaskTerms:
     @cached_property
     def actuated_inverse_inertia(self) -> np.ndarray:
         """Φ = S A⁻¹ Sᵀ, k × k: the inverse inertia seen by the actuators."""
-        k = self.robot.num_actuated
-        phi = linalg.cho_solve(self.actuated_inertia_cholesky, np.eye(k))
-        return 0.5 * (phi + phi.T)
+        # Φ = M⁻¹ = Rᵀ R with R = L_M⁻¹ (one triangular inverse and one product: half the
+        # work of a Cholesky solve with the identity)
+        r, info = _trtri(self.actuated_inertia_cholesky, lower=1)
+        if info != 0:  # pragma: no cover - L_M has a positive diagonal
+            raise ModelError("singular Cholesky factor of the actuated inertia")
+        phi = r.T @ r
+        phi += phi.T
+        phi *= 0.5
+        return phi
 
     @cached_property
     def torque_to_force(self) -> np.ndarray:
