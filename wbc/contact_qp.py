@@ -597,43 +597,82 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
     gap = b_all - a_all @ tau
     work = set(np.flatnonzero((z_all > 1e-12) | (gap <= 1e-7 * row_scale)).tolist())
     gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+    try:
+        lh = linalg.cholesky_lower(H)
+    except linalg.NotPositiveDefinite:
+        lh = None
+    x_free = mats.ideal if lh is None else linalg.cho_solve(lh, -g)  # the unconstrained minimiser
+    exact = False  # True: this round's KKT system by least squares (after a Schur round failed)
     for _ in range(max_rounds):
         idx = np.array(sorted(work), dtype=int)
         na = idx.size
         if na == 0:
-            try:
-                x = np.linalg.solve(H, -g)
-            except np.linalg.LinAlgError:
+            if lh is None:
                 return None
-            mult = np.zeros(0)
+            x, mult = x_free, np.zeros(0)
         else:
-            A = a_all[idx]
-            kkt = np.zeros((k + na, k + na))
-            kkt[:k, :k] = H
-            kkt[:k, k:] = A.T
-            kkt[k:, :k] = A
-            sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b_all[idx])), rcond=1e-14)
-            x, mult = sol[:k], sol[k:]
+            x, mult = _kkt(H, g, None if exact else lh, x_free, a_all[idx], b_all[idx])
         if not np.isfinite(x).all():
+            if not exact:
+                exact = True
+                continue
             return None
         if na:
             mtol = 1e-9 * max(float(np.abs(mult).max()), 1e-300)
             worst = int(np.argmin(mult))
             if mult[worst] < -mtol:
                 work.discard(int(idx[worst]))
+                exact = False
                 continue
         viol = (a_all @ x - b_all) / row_scale
         worst = int(np.argmax(viol)) if viol.size else -1
         if viol.size and viol[worst] > FEASIBILITY_TOL:
-            if worst in work:
+            if worst in work:  # a held row violated: the solve was inaccurate
+                if not exact:
+                    exact = True
+                    continue
                 return None
             work.add(worst)
+            exact = False
             continue
         grad = H @ x + g + (a_all[idx].T @ mult if na else 0.0)
         if float(np.abs(grad).max()) > 1e-8 * max(gscale, float(np.abs(H @ x).max())):
+            if not exact:
+                exact = True
+                continue
             return None
         return np.minimum(np.maximum(x, lower), upper)
     return None
+
+
+def _kkt(H, g, lh, x_free, A, b):
+    """(x, μ) of min ½ xᵀHx + gᵀx s.t. A x = b: by the Schur complement S = A H⁻¹ Aᵀ = YᵀY
+    (Y = L_H⁻¹ Aᵀ) when S is well conditioned — S μ = A x_free − b, x = x_free − L_H⁻ᵀ Y μ, plus one
+    step of iterative refinement —, else (dependent rows, or ``lh`` None) the least-squares solution
+    of the full KKT system (minimum-norm μ)."""
+    if lh is not None:
+        y = linalg.tri_solve(lh, A.T, lower=True)
+        try:
+            ls = linalg.cholesky_lower(y.T @ y)
+            if linalg.triangular_rcond(ls, lower=True) > 1e-7:
+                mult = linalg.cho_solve(ls, A @ x_free - b)
+                x = x_free - linalg.tri_solve(lh, y @ mult, lower=True, trans=True)
+                # one step of iterative refinement on the KKT residual (same factors)
+                r1 = -g - H @ x - A.T @ mult
+                r2 = b - A @ x
+                dfree = linalg.cho_solve(lh, r1)
+                dmult = linalg.cho_solve(ls, A @ dfree - r2)
+                x = x + dfree - linalg.tri_solve(lh, y @ dmult, lower=True, trans=True)
+                return x, mult + dmult
+        except linalg.NotPositiveDefinite:
+            pass
+    k, na = g.size, b.size
+    kkt = np.zeros((k + na, k + na))
+    kkt[:k, :k] = H
+    kkt[:k, k:] = A.T
+    kkt[k:, :k] = A
+    sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b)), rcond=1e-14)
+    return sol[:k], sol[k:]
 
 
 def _at_limits(tau, lower, upper) -> np.ndarray:
