@@ -115,7 +115,11 @@ def test_binding_cones_and_limits_are_kept_and_optimal(humanoid, mu, force, limi
     v = np.zeros(robot.nv)
     force = np.array(force)
     sol = qp.solve(q, v, force)
-    assert sol.success and sol.solver_status == "PROXQP_SOLVED" and sol.polished
+    assert sol.success and sol.solver_status in ("PROXQP_SOLVED", "active_set") and sol.polished
+    # ProxSuite (+ polish) and the active-set method alone give the same torques
+    prox = ContactQPController(robot, TASK, cs, torque_limits=limit, shortcut=False).solve(q, v, force)
+    assert prox.solver_status == "PROXQP_SOLVED" and prox.polished and prox.iterations > 0
+    assert np.abs(prox.tau - sol.tau).max() <= 1e-9 * np.abs(sol.tau).max()
     ct = compute_contact_terms(robot, q, TASK, cs, v)
     check_solution(sol, qp, ct)
     ideal = contact_ideal_torques(robot, q, TASK, cs, force, terms=ct)
@@ -176,12 +180,18 @@ def test_warm_started_sequence_equals_fresh_solves(humanoid):
     cs = feet(0.05)
     qp = ContactQPController(robot, TASK, cs, torque_limits=1e4)
     v = np.zeros(robot.nv)
+    prox = ContactQPController(robot, TASK, cs, torque_limits=1e4, shortcut=False)
+    statuses = []
     for fx in (300.0, 320.0, 340.0, 360.0):
         force = np.array([fx, 50.0, 0.0])
         a = qp.solve(q, v, force)
         b = ContactQPController(robot, TASK, cs, torque_limits=1e4).solve(q, v, force)
-        assert a.success and b.success
-        assert np.abs(a.tau - b.tau).max() <= 1e-7 * np.abs(b.tau).max()
+        c = prox.solve(q, v, force)  # persistent ProxSuite problem, updated and warm-started
+        assert a.success and b.success and c.success and c.solver_status == "PROXQP_SOLVED"
+        assert np.abs(a.tau - b.tau).max() <= 1e-9 * np.abs(b.tau).max()
+        assert np.abs(c.tau - b.tau).max() <= 1e-7 * np.abs(b.tau).max()
+        statuses.append(a.solver_status)
+    assert statuses[1:] == ["active_set"] * 3  # warm-started from the previous working set
 
 
 # ---------------------------------------------------------------- failures

@@ -38,7 +38,12 @@ g = −Pᵀ (R_C F_d + P Γ_h) − ε H₂ (Γ_h + Γ₀).
 
 Solver
 ------
-One persistent ProxSuite dense QP (``proxsuite.proxqp.dense.QP(k, 0, n_cone, box_constraints=True)``),
+First (``shortcut=True``, with ``polish``) the active-set method of :func:`_polish` alone,
+warm-started with the previous step's working set (or the rows the ideal torques violate): the
+constraints that bind tend to stay the same from one control step to the next, so one or two KKT
+solves usually settle it. Its answer is accepted only when the KKT conditions hold (then
+``solver_status="active_set"``, ``iterations`` = its rounds); else ProxSuite is run:
+one persistent ProxSuite dense QP (``proxsuite.proxqp.dense.QP(k, 0, n_cone, box_constraints=True)``),
 ``init`` once and ``update`` at every later step, warm-started (``InitialGuess.WARM_START``,
 ``solve(x0, None, None)``) with the contact ideal torques clipped into the box. The problem is
 Jacobi-scaled (Γ = c · d ∘ z, d_i = H_ii^{-1/2}, c the magnitude of the warm start; cone rows then
@@ -89,6 +94,10 @@ DEFAULT_DAMPING = 1e-3
 SKIPPED = "skipped"
 """``ContactSolution.solver_status`` when the contact ideal torques satisfy every constraint."""
 
+ACTIVE_SET = "active_set"
+"""``ContactSolution.solver_status`` when the warm-started active-set method alone found the verified
+optimum (ProxSuite not run)."""
+
 FEASIBILITY_TOL = 1e-9
 """Relative tolerance of the constraint checks (box: of the largest finite limit; cones: of the
 largest contact-force component, N)."""
@@ -118,9 +127,10 @@ class ContactSolution:
         status: a :mod:`wbc.solution` status: ``"solved"``, ``"infeasible"`` (cones and limits
             cannot hold together), ``"max_iter"``, ``"invalid_input"``, ``"solver_error"``.
         solver_status: ProxSuite's status name, ``"skipped"`` (the contact ideal satisfies every
-            constraint; the solver was not run) or ``"not_run"``.
-        iterations: ProxSuite's iterations (0 when not run).
-        solve_time: wall time of the ProxSuite solve, s.
+            constraint; no solver was run), ``"active_set"`` (the warm-started active-set method
+            alone found the verified optimum) or ``"not_run"``.
+        iterations: ProxSuite's iterations, or the active-set rounds (0 when neither ran).
+        solve_time: wall time of the ProxSuite solve (or of the active-set method), s.
         fallback: True when ``tau`` is not the QP optimum but the fallback (module doc).
         active_limits: indices of the torques at a limit (1e-9 relative).
         cone_margin: min over the cone rows of C λ − b (N; CoP rows scaled by 1/half-size): ≥ 0
@@ -221,6 +231,9 @@ class ContactQPController:
         damping: damping of the ideal torques (warm start/fallback) when X_c is rank deficient.
         rcond: rank threshold of X_c.
         polish: refine ProxSuite's answer on its active set (default True).
+        shortcut: with ``polish``, try the active-set method alone first, warm-started with the
+            previous step's working set (default True); ProxSuite runs only when it does not
+            settle on a verified optimum. ``False``: ProxSuite at every step where something binds.
         **proxsuite_settings: ProxSuite ``QP.settings`` attributes (on the scaled problem),
             e.g. ``eps_abs=1e-10, max_iter=200``; defaults eps_abs=1e-9, eps_rel=0,
             max_iter=10000.
@@ -231,7 +244,8 @@ class ContactQPController:
 
     def __init__(self, robot: Robot, task: Task, contacts, torque_limits=None, *, hold: bool = True,
                  secondary_weight: float = DEFAULT_SECONDARY_WEIGHT, damping: float = DEFAULT_DAMPING,
-                 rcond: float = DEFAULT_RCOND, polish: bool = True, **proxsuite_settings):
+                 rcond: float = DEFAULT_RCOND, polish: bool = True, shortcut: bool = True,
+                 **proxsuite_settings):
         if not isinstance(robot, Robot):
             raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
         if not isinstance(task, Task):
@@ -254,6 +268,7 @@ class ContactQPController:
         self.damping = float(damping)
         self.rcond = float(rcond)
         self.polish = bool(polish)
+        self.shortcut = bool(shortcut)
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
@@ -268,6 +283,7 @@ class ContactQPController:
         scale = cone_row_scale(self.contacts)
         self._cone = (cmat * scale[:, None], lower * scale)
         self._qp = None
+        self._work = None  # (row key, working set) of the last polished or active-set step
 
     @property
     def torque_lower(self) -> np.ndarray:
@@ -282,6 +298,7 @@ class ContactQPController:
     def reset(self) -> None:
         """Forget the persistent ProxSuite problem (re-initialised at the next solve)."""
         self._qp = None
+        self._work = None
 
     # ------------------------------------------------------------------ the problem
     def matrices(self, ct: ContactTerms, force, tau0=None) -> ContactQPMatrices:
@@ -406,6 +423,23 @@ class ContactQPController:
                                 lam=lam, message="the contact ideal torques satisfy the limits and "
                                 "the cones: they are the QP optimum (solver not run)")
         mats = self._matrices(ct, force, tau0, ideal)
+        if self.polish and self.shortcut and not damped:
+            # the active-set refinement alone, from the previous step's working set (or the rows
+            # the ideal torques violate): the exact optimum when its KKT conditions hold
+            t_as = time.perf_counter()
+            key = _row_key(mats)
+            prev = self._work[1] if self._work is not None and self._work[0] == key else None
+            if prev is None:
+                prev = _violated_rows(mats, ideal)
+            out = _polish(mats, ideal, np.zeros(0), mats.G.shape[0], initial=prev)
+            if out is not None:
+                self._work = (key, out[1])
+                return self._finish(start, ct, out[0], force_in, status=_st.SOLVED,
+                                    solver_status=ACTIVE_SET, iterations=out[2],
+                                    solve_time=time.perf_counter() - t_as, polished=True,
+                                    message="exact optimum of the active-set method warm-started "
+                                    "with the previous step's active set, KKT verified (ProxSuite "
+                                    "not run)")
         tau, status, solver_status, iters, elapsed, polished, message = self._run(mats, ideal)
         if status != _st.SOLVED:
             tau = self._fallback_torques(ct, ideal, lower, upper)
@@ -507,7 +541,8 @@ class ContactQPController:
             duals = np.array(res.z) if res.z is not None else np.zeros(0)
             better = _polish(mats, tau, duals, n_in)
             if better is not None:
-                tau, polished = better, True
+                tau, polished = better[0], True
+                self._work = (_row_key(mats), better[1])
         if not polished:
             worst = mats.violation(tau)
             message = (f"ProxSuite's answer (not polished: no verified active set); largest "
@@ -570,7 +605,7 @@ class ContactQPController:
         return ContactSolution(contacts=self.contacts, total_time=time.perf_counter() - start, **kw)
 
 
-def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
+def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30, initial=None):
     """The exact optimum by an active-set refinement started at ProxSuite's active set, or None.
 
     Every constraint is written aᵢᵀ Γ ≤ βᵢ (cone rows G Γ ≤ u, Γ ≤ upper, −Γ ≤ −lower). The first
@@ -579,8 +614,9 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
     system; least squares when rows are dependent), then drops the row with the most negative
     multiplier, or else adds the most violated row; it stops when the KKT conditions hold —
     primal feasible (1e-9 relative), multipliers ≥ 0 (1e-9 of the largest), stationary (1e-8
-    relative) — and returns that Γ, the exact optimum of the convex QP. None if it does not
-    settle within ``max_rounds``.
+    relative) — and returns (Γ, working set, rounds): Γ is the exact optimum of the convex QP.
+    None if it does not settle within ``max_rounds``. ``initial`` (a set of row indices) replaces
+    the first working set (the controller passes the previous step's, without ProxSuite).
     """
     H, g, G, u, lower, upper = mats.H, mats.g, mats.G, mats.u, mats.lower, mats.upper
     k = g.size
@@ -595,7 +631,10 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
     zbox = duals[n_in:n_in + k] if duals.size >= n_in + k else np.zeros(k)
     z_all = np.concatenate((zin, np.maximum(zbox[fin_u], 0.0), np.maximum(-zbox[fin_l], 0.0)))
     gap = b_all - a_all @ tau
-    work = set(np.flatnonzero((z_all > 1e-12) | (gap <= 1e-7 * row_scale)).tolist())
+    if initial is None:
+        work = set(np.flatnonzero((z_all > 1e-12) | (gap <= 1e-7 * row_scale)).tolist())
+    else:
+        work = {int(i) for i in initial if 0 <= i < b_all.size}
     gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
     try:
         lh = linalg.cholesky_lower(H)
@@ -603,7 +642,7 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
         lh = None
     x_free = mats.ideal if lh is None else linalg.cho_solve(lh, -g)  # the unconstrained minimiser
     exact = False  # True: this round's KKT system by least squares (after a Schur round failed)
-    for _ in range(max_rounds):
+    for rounds in range(1, max_rounds + 1):
         idx = np.array(sorted(work), dtype=int)
         na = idx.size
         if na == 0:
@@ -641,8 +680,23 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30):
                 exact = True
                 continue
             return None
-        return np.minimum(np.maximum(x, lower), upper)
+        return np.minimum(np.maximum(x, lower), upper), work, rounds
     return None
+
+
+def _row_key(mats: ContactQPMatrices) -> tuple:
+    """What the row indices of :func:`_polish` depend on: cone rows and finite bounds."""
+    return (mats.G.shape[0], np.isfinite(mats.upper).tobytes(), np.isfinite(mats.lower).tobytes())
+
+
+def _violated_rows(mats: ContactQPMatrices, tau) -> set:
+    """Row indices (as in :func:`_polish`) of the constraints ``tau`` violates."""
+    fin_u, fin_l = np.isfinite(mats.upper), np.isfinite(mats.lower)
+    n_in = mats.G.shape[0]
+    gap_c = mats.G @ tau - mats.u if n_in else np.zeros(0)
+    hi = (tau - mats.upper)[fin_u]
+    lo = (mats.lower - tau)[fin_l]
+    return set(np.flatnonzero(np.concatenate((gap_c, hi, lo)) > 0).tolist())
 
 
 def _kkt(H, g, lh, x_free, A, b):
