@@ -215,7 +215,7 @@ class ContactTerms:
         qr, tau, _, info = dgeqrf(w)
         if info != 0:  # pragma: no cover - invalid arguments only
             raise InvalidInputError(f"QR of the contact Jacobian failed (LAPACK info {info})")
-        r1 = np.triu(qr[:nc, :nc])
+        r1 = _upper(qr, nc)
         diag = np.abs(r1.diagonal())
         if diag.min() <= 1e-300 or linalg.triangular_rcond(r1, lower=False) < CONTACT_RCOND:
             s = np.linalg.svd(w, compute_uv=False)
@@ -325,7 +325,7 @@ class ContactTerms:
         if c.shape[0] < m:
             return np.zeros((c.shape[0], m)), np.zeros((m, m)), np.zeros(m)
         qr, tau, _, info = dgeqrf(c)
-        r = np.triu(qr[:m, :m])
+        r = _upper(qr, m)
         u, _, info = dorgqr(qr, tau)
         top = float(np.sqrt(np.einsum("ij,ij->", self._whitened[1], self._whitened[1])))
         s = np.linalg.svd(r, compute_uv=False) / (top if top > 0 else 1.0)
@@ -452,7 +452,7 @@ class ContactTerms:
         p, k = b_tilde.shape
         if p <= k:
             qr, tau, _, info = dgeqrf(b_tilde.T)
-            rr = np.triu(qr[:p, :p])
+            rr = qr[:p, :p]  # only its upper triangle is read (R of the QR)
             if info == 0 and np.abs(rr.diagonal()).min() > 0 and \
                     linalg.triangular_rcond(rr, lower=False) > 1e3 * HOLD_RCOND:
                 q, _, info = dorgqr(qr, tau)
@@ -478,6 +478,14 @@ class ContactTerms:
     def unheld_acceleration_norm(self) -> float:
         """‖r‖ = √(q̈ᵀ A q̈) of the acceleration at zero torque and v = 0 (√kg·m/s²)."""
         return float(np.linalg.norm(self._projected[2]))
+
+
+def _upper(a: np.ndarray, n: int) -> np.ndarray:
+    """The upper triangle of a[:n, :n] (np.triu without its mask construction)."""
+    r = a[:n, :n].copy()
+    for i in range(1, n):
+        r[i, :i] = 0.0
+    return r
 
 
 def compute_contact_terms(
