@@ -149,3 +149,21 @@ def test_bench_binding_humanoid_row_and_targets_judged_on_shipped_qp():
     assert targets["humanoid qp median < 50 µs"]["met"] is True
     warm = [t for name, t in targets.items() if name.startswith("humanoid qp warm")]
     assert warm and all(t["met"] is None for t in warm)  # printed, not judged
+
+
+def test_frame_placement_is_a_snapshot_of_the_state():
+    import pinocchio as pin
+
+    robot, _ = random_robot(7, root="free_flyer", n_joints=6)
+    task = wbc.Task(robot.frame_names[-1], "linear")
+    rng = np.random.default_rng(8)
+    q1, q2 = (robot.random_configuration(rng, position_range=0.5) for _ in range(2))
+    t1 = TaskTerms(robot, q1, task)
+    TaskTerms(robot, q2, task)  # the robot's data now holds q2
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q1)
+    expected = data.oMf[robot.model.getFrameId(task.frame)]
+    assert np.allclose(t1.frame_placement.homogeneous, expected.homogeneous, atol=1e-12)
+    # the same task object twice, and an equal task object: the same rows
+    same = wbc.Task(task.frame, "linear")
+    assert np.array_equal(TaskTerms(robot, q1, same).jacobian, t1.jacobian)

@@ -20,6 +20,7 @@ from .task import Task
 from .terms import TaskTerms
 
 _clock = time.perf_counter
+_count = np.count_nonzero
 _NO_HIT = np.zeros(0, dtype=np.intp)
 
 FALLBACK_DAMPING = 1e-3
@@ -88,7 +89,7 @@ class Controller:
             return None
         if terms.v is v:  # the state's own velocity: M v_a is computed once for all controllers
             return -self.null_damping * terms.actuated_momentum
-        return -self.null_damping * terms.inertia_times(v[self.robot.actuated_dofs])
+        return -self.null_damping * terms.inertia_times(v[self.robot._index_a])
 
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
         start = _clock()
@@ -96,7 +97,7 @@ class Controller:
         elapsed = _clock() - start
         over = tau >= self._upper_hit
         over |= tau <= self._lower_hit
-        if over.any():
+        if _count(over):
             hit = over.nonzero()[0]
             applied = np.minimum(np.maximum(tau, self.lower), self.upper)
         else:  # within [lower + tol, upper − tol]: saturation changes nothing
@@ -135,7 +136,7 @@ class GeneralizedTransposeController(Controller):
         tau0 = self.tau0(terms, v)
         if tau0 is not None:
             try:  # (Nᵏ)ᵀ Γ₀ is ideal_torques with zero force
-                tau = tau + ideal_from_terms(terms, self._zero_force, tau0)
+                tau = tau + ideal_from_terms(terms, self._zero_force, tau0, check_tau0=False)
             except RankDeficientError:
                 pass
         return tau, {}
@@ -151,7 +152,7 @@ class IdealController(Controller):
             raise InvalidInputError("terms were computed for another robot or task")
         tau0 = self.tau0(terms, v)
         try:
-            return ideal_from_terms(terms, force, tau0), {}
+            return ideal_from_terms(terms, force, tau0, check_tau0=False), {}
         except RankDeficientError as exc:
             tau = ideal_from_terms(terms, force, tau0, FALLBACK_DAMPING)
             return tau, {"damped": True, "status": f"damped: rank {exc.rank} < {exc.required}"}

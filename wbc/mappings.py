@@ -137,18 +137,19 @@ def ideal_torques(
 
 
 def ideal_from_terms(t: TaskTerms, force, tau0=None, damping: float = 0.0,
-                     rcond: float = DEFAULT_RCOND) -> np.ndarray:
+                     rcond: float = DEFAULT_RCOND, *, check_tau0: bool = True) -> np.ndarray:
     """:func:`ideal_torques` on terms already computed (the controllers' per-step path).
 
     ``damping`` and ``rcond`` are taken as valid numbers; ``force`` and ``tau0`` are checked
-    (shape, finite) as in :func:`ideal_torques`.
+    (shape, finite) as in :func:`ideal_torques` (``check_tau0=False``: Γ₀ is a float64 k-vector
+    computed from validated terms; a non-finite one still raises, as an overflow).
 
     Raises:
         RankDeficientError: X is rank deficient and ``damping`` is 0.
         InvalidInputError: a bad force or Γ₀.
     """
-    force = _finite(force, t.task.dim, "force")
-    if tau0 is not None:
+    force = _finite(force, t.jacobian.shape[0], "force")
+    if tau0 is not None and (check_tau0 or type(tau0) is not np.ndarray):
         tau0 = _finite(tau0, t.robot.num_actuated, "tau0")
     if damping == 0:
         lg, rc = t._gram

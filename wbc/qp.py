@@ -424,7 +424,7 @@ class QPController:
         if self.shortcut and not pb.damped:
             near = ideal >= lim.hi_at
             near |= ideal <= lim.lo_at
-            if not near.any():  # strictly within the limits (the common case)
+            if not np.count_nonzero(near):  # strictly within the limits (the common case)
                 inside, active = True, _NONE
             else:
                 out = ideal > upper

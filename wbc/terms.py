@@ -77,14 +77,16 @@ def _task_index(robot: Robot, task: Task) -> tuple[int, slice | list[int]]:
     cache = robot.__dict__.get("_wbc_task_index")
     if cache is None:
         cache = robot.__dict__["_wbc_task_index"] = {}
-    key = (task.frame, task.rows)
-    hit = cache.get(key)
-    if hit is None:
-        frame = robot.frame_id(task.frame)
-        rows = list(task.rows)
-        sel = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else rows
-        hit = cache[key] = (frame, sel)
-    return hit
+    hit = cache.get(id(task))
+    if hit is not None and hit[0] is task:  # the same (immutable) task object
+        return hit[1]
+    frame = robot.frame_id(task.frame)
+    rows = list(task.rows)
+    sel = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else rows
+    if len(cache) > 64:  # tasks made on the fly: keep the cache small
+        cache.clear()
+    cache[id(task)] = (task, (frame, sel))  # holds the task: its id is not reused meanwhile
+    return frame, sel
 
 
 class TaskTerms:
@@ -117,7 +119,7 @@ class TaskTerms:
             J6 = J6.reshape(6, model.nv)
         self.jacobian: np.ndarray = J6[rows].copy() if type(rows) is slice else J6[rows]
         """J, task rows of the frame Jacobian in LOCAL_WORLD_ALIGNED, m × nv."""
-        self.frame_placement: pin.SE3 = data.oMf[frame].copy()
+        self.frame_placement: pin.SE3 = pin.updateFramePlacement(model, data, frame)  # a copy
         """World placement of the task frame at q."""
         # a floating base (passive coordinates first) or a fixed base: everything is read off
         # one Cholesky factor of A
@@ -558,8 +560,8 @@ def _valid_configuration(robot: Robot, q) -> np.ndarray:
     quaternions (q·q is finite only when every entry is; any doubt goes the full way)."""
     if type(q) is np.ndarray and q.dtype == _F64 and q.shape == (robot.nq,) and isfinite(q @ q):
         for iq, _ in robot._quaternions:
-            quat = q[iq:iq + 4]
-            if abs(float(quat @ quat) - 1.0) > 2e-6:
+            x, y, z, w = q[iq:iq + 4].tolist()
+            if abs(x * x + y * y + z * z + w * w - 1.0) > 2e-6:
                 return robot.check_configuration(q)  # raises with the message
         return q.copy()
     return robot.check_configuration(q)
