@@ -273,6 +273,7 @@ class QPController:
         robot.frame_id(task.frame)  # UnknownFrameError now rather than at the first step
         self.robot = robot
         self.task = task
+        self._km = (robot.num_actuated, task.dim)
         self._limits: tuple[np.ndarray, np.ndarray] | None = None
         if torque_limits is not None:
             self.set_torque_limits(torque_limits)
@@ -378,7 +379,7 @@ class QPController:
         """
         start = time.perf_counter()
         robot, task = self.robot, self.task
-        k, m = robot.num_actuated, task.dim
+        k, m = self._km
         self._as = None
         if terms is not None and q is terms.q:  # validated by compute_terms
             bad_q = []
@@ -754,8 +755,8 @@ class _Problem:
 
     def __init__(self, t: TaskTerms, secondary_weight: float, rcond: float):
         self.t = t
-        m = t.task.dim
-        lg, rc = t.gram_cholesky
+        m = t.jacobian.shape[0]
+        lg, rc = t._gram
         self.rc = rc
         if lg is not None and rc >= rcond:
             self.rank, self.damped, self._lg = m, False, lg
