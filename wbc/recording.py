@@ -529,31 +529,25 @@ class _ControllerEncoder:
         return b"".join(parts)
 
 
+def _packed(tag: int, a: np.ndarray) -> bytes:
+    """A packed repeated double field (nothing for an empty array: the proto3 default)."""
+    n = a.shape[0]
+    return _packed_hdr(tag, n) + a.tobytes() if n else b""
+
+
 def _encode_plant(p: PlantSample, contact_rows: int | None = None) -> bytes:
-    parts = [_PACK_D(0x09, p.time_s)]
-    ap = parts.append
-    for tag, x, what in ((0x12, p.ee_position, "ee_position"),
-                         (0x1A, p.target_position, "target_position")):
-        a = _as_f8(x, what)
-        if a.shape[0]:
-            ap(_packed_hdr(tag, a.shape[0]))
-            ap(a.tobytes())
-    ap(_PACK_D(0x21, p.tracking_error))
-    a = _as_f8(p.momentum, "momentum")
-    if a.shape[0]:
-        ap(_packed_hdr(0x2A, a.shape[0]))
-        ap(a.tobytes())
-    ap(_PACK_D(0x31, p.kinetic_energy))
-    for tag, x, what in ((0x3A, p.q, "q"), (0x42, p.v, "v")):
-        a = _as_f8(x, what)
-        if a.shape[0]:
-            ap(_packed_hdr(tag, a.shape[0]))
-            ap(a.tobytes())
+    ee = _as_f8(p.ee_position, "ee_position")
+    tg = _as_f8(p.target_position, "target_position")
+    mom = _as_f8(p.momentum, "momentum")
+    q = _as_f8(p.q, "q")
+    v = _as_f8(p.v, "v")
+    parts = [_PACK_D(0x09, p.time_s), _packed(0x12, ee), _packed(0x1A, tg),
+             _PACK_D(0x21, p.tracking_error), _packed(0x2A, mom),
+             _PACK_D(0x31, p.kinetic_energy), _packed(0x3A, q), _packed(0x42, v)]
     lam = p.contact_forces
     if lam is not None:
         lam = _contact_vector(lam, contact_rows, "PlantSample.contact_forces")
-        ap(_packed_hdr(0x4A, lam.shape[0]))
-        ap(lam.tobytes())
+        parts.append(_packed(0x4A, lam))
     return b"".join(parts)
 
 
