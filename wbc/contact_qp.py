@@ -316,7 +316,7 @@ class ContactQPController:
         try:
             tau = force_torques(ct, force, tau0, rcond=self.rcond)
             damped = False
-        except TaskBlockedError:
+        except (TaskBlockedError, RedundantContactsError):
             raise
         except RankDeficientError:
             tau = force_torques(ct, force, tau0, damping=self.damping)
@@ -405,8 +405,9 @@ class ContactQPController:
             return self._degenerate(start, None, force_in, exc)
         try:
             ideal, damped = self._ideal(ct, force, tau0)
-        except TaskBlockedError as exc:
-            return self._degenerate(start, ct, force_in, exc)
+        except (TaskBlockedError, RedundantContactsError) as exc:
+            return self._degenerate(start, None if isinstance(exc, RedundantContactsError) else ct,
+                                    force_in, exc)
         if not np.isfinite(ideal).all():  # pragma: no cover - force_torques rescales
             ideal = np.zeros(k)
         if bad_v or bad_f or bad_t:
