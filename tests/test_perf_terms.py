@@ -167,3 +167,32 @@ def test_frame_placement_is_a_snapshot_of_the_state():
     # the same task object twice, and an equal task object: the same rows
     same = wbc.Task(task.frame, "linear")
     assert np.array_equal(TaskTerms(robot, q1, same).jacobian, t1.jacobian)
+
+
+def test_qp_shortcut_torques_agree_with_solve():
+    """The adapter's per-step path returns exactly what QPController.solve returns when it takes
+    the shortcut, and defers (None) whenever solve would do anything else."""
+    robot, _ = random_robot(9, root="free_flyer", n_joints=8, torque_limit=2.0)
+    task = wbc.Task(robot.frame_names[-1], "linear")
+    rng = np.random.default_rng(10)
+    qp = wbc.QPController(robot, task)
+    taken = deferred = 0
+    for scale in np.geomspace(1e-3, 1e2, 30):
+        q = robot.random_configuration(rng, position_range=0.5)
+        t = compute_terms(robot, q, task)
+        force = scale * rng.normal(size=3)
+        tau0 = 0.01 * scale * rng.normal(size=robot.num_actuated)
+        fast = qp.shortcut_torques(t, force, tau0)
+        sol = qp.solve(q, None, force, tau0, terms=t)
+        if fast is not None:
+            taken += 1
+            assert sol.solver_status == "skipped" and sol.active_limits.size == 0
+            assert np.array_equal(fast, sol.tau)
+        else:
+            deferred += 1
+            assert sol.solver_status != "skipped" or sol.active_limits.size > 0 or sol.damped
+    assert taken and deferred
+    bad = np.array([np.nan, 0.0, 0.0])
+    assert qp.shortcut_torques(t, bad) is None  # invalid input: solve's fallback decides
+    cmd = make_controller("qp", robot, task).command(t, np.zeros(robot.nv), 1e-3 * np.ones(3))
+    assert cmd.solver_status == "skipped" and cmd.status == "solved" and not cmd.fallback

@@ -170,7 +170,12 @@ class QPControllerAdapter(Controller):
         self.qp = QPController(robot, task, torque_limits=(self.lower, self.upper), **settings)
 
     def _torques(self, terms, v, force):
-        sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=terms)
+        tau0 = self.tau0(terms, v)
+        tau = self.qp.shortcut_torques(terms, force, tau0)
+        if tau is not None:  # what solve() returns here, without building its Solution
+            return tau, {"status": "solved", "iterations": 0, "fallback": False, "damped": False,
+                         "solver_status": "skipped"}
+        sol = self.qp.solve(terms.q, v, force, tau0, terms=terms)
         extra = {"status": str(sol.status), "iterations": int(sol.iterations),
                  "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False)),
                  "solver_status": str(sol.solver_status)}

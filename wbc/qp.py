@@ -531,6 +531,39 @@ class QPController:
             raw=res.raw,
         )
 
+    def shortcut_torques(self, terms: TaskTerms, force, tau0=None) -> np.ndarray | None:
+        """The step's torques when :meth:`solve` would return the ideal torques untouched
+        (``solver_status="skipped"``: ``shortcut`` on, X of full rank, finite inputs, the ideal
+        torques strictly within the limits — then they are the QP optimum), computed without
+        the :class:`~wbc.solution.Solution`; None in every other case (call :meth:`solve`).
+
+        The controllers' per-step path (``Controller.command`` records the rest); the state is
+        kept as :meth:`solve` keeps it (the next step's active-set warm start is reset).
+        """
+        if not self.shortcut or terms.robot is not self.robot or terms.task is not self.task:
+            return None
+        lg, rc = terms._gram
+        if lg is None or rc < self.rcond:
+            return None
+        k, m = self._km
+        if type(force) is not np.ndarray or force.dtype != np.float64 or force.shape != (m,) \
+                or not isfinite(force @ force):
+            return None
+        lim = self._limit_data(self.torque_lower, self.torque_upper)
+        if tau0 is not None and (type(tau0) is not np.ndarray or tau0.dtype != np.float64
+                                 or tau0.shape != (k,) or not tau0 @ tau0 <= lim.absurd2):
+            return None  # (also a non-finite Γ₀: the comparison is False)
+        tau = _ideal_exact(terms, lg, force, tau0)
+        if not isfinite(tau @ tau):
+            return None
+        near = tau >= lim.hi_at
+        near |= tau <= lim.lo_at
+        if np.count_nonzero(near):  # at or beyond a limit: solve() decides
+            return None
+        self._side = None
+        self._as = None
+        return tau
+
     def _active_set(self, pb, force, tau0, ideal, lim):
         """(Γ, rounds) from the warm-started active-set method (:class:`_ActiveSet`), or None.
 
