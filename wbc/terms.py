@@ -546,8 +546,7 @@ def compute_terms(
     cached = getattr(robot, "_terms_cache", None)
     if cached is not None and cached[0] == key:
         return cached[1]
-    _task_index(robot, task)  # clear error (unknown frame) before any computation
-    terms = TaskTerms(robot, q, task, v)
+    terms = TaskTerms(robot, q, task, v)  # an unknown frame raises before any computation
     robot._terms_cache = (key, terms)
     return terms
 
