@@ -866,3 +866,18 @@ def test_inspect_shows_the_contacts(tmp_path):
     line = next(x for x in text.splitlines() if "contacts:" in x and "l_sole" in x)
     assert "l_sole (6 rows, μ = 0.7)" in line and "r_hand (3 rows)" in line
     assert "9 rows" in line
+
+
+@pytest.mark.parametrize("bad", ["[1, 2", '{"frame": "a"}', '[{"frame": "a", "dim": 4}]',
+                                 '[{"frame": "a", "dim": 3, "friction": "x"}]', "[" * 5000])
+def test_malformed_contacts_metadata_is_a_clear_error(tmp_path, bad):
+    from wbc.inspect_log import inspect_recording
+
+    path = tmp_path / "bad.mcap"
+    with Recorder(path, urdf_text=chain_urdf(), metadata={"run/qp/contacts": {"contacts": bad}}) as rec:
+        rec.begin_run("qp", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+        rec.write_step("qp", 0.0, **step_values(0, 0))
+    with pytest.raises(InvalidRecordingError, match="contacts metadata is malformed"):
+        read_recording(path)
+    text = inspect_recording(path)  # inspect still describes the file
+    assert "qp: 1 steps" in text

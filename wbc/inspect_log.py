@@ -61,7 +61,7 @@ def _contacts_line(md: dict[str, str] | None) -> str:
             mu = it.get("friction")
             parts.append(f"{it['frame']} ({int(it['dim'])} rows"
                          + (f", μ = {float(mu):g})" if mu is not None else ")"))
-    except (ValueError, TypeError, KeyError, AttributeError):
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError):
         return f"(malformed record: {_short(md['contacts'])})"
     rows = md.get("rows", "?")
     return (", ".join(parts) + f"; λ ({rows} rows) in PlantState.contact_forces, per controller "

@@ -1129,7 +1129,7 @@ def _contacts(md: dict[str, str] | None) -> list[ContactInfo]:
             out.append(ContactInfo(str(it["frame"]), dim,
                                    math.nan if mu is None else float(mu), start, start + dim))
             start += dim
-    except (ValueError, TypeError, KeyError) as e:
+    except (ValueError, TypeError, KeyError, RecursionError) as e:
         raise _Corrupt(f"the contacts metadata is malformed: {e}") from e
     return out
 
