@@ -850,13 +850,21 @@ def test_contact_forces_of_the_wrong_size_are_refused_and_the_file_stays_readabl
         with pytest.raises(InvalidInputError, match="without contacts"):
             rec.write_step("free", 0.0, **vals)
         vals["controllers"][1].contact_forces = np.zeros(9)
-        vals["controllers"][1].cone_violation = float("nan")
-        with pytest.raises(InvalidInputError, match="finite"):
+        vals["controllers"][1].cone_violation = "0.5"
+        with pytest.raises(InvalidInputError, match="must be a number"):
             rec.write_step("qp", 0.0, **vals)
         vals = step_values(0, 0)
         rec.write_step("qp", 0.0, **vals)  # contact forces are optional
+        vals = step_values(0, 1)
+        vals["controllers"][2].contact_forces = np.ones(9)
+        vals["controllers"][2].cone_violation = float("nan")  # unknown (a plant before its step)
+        rec.write_step("qp", 1e-3, **vals)
     run = read_recording(path).runs["qp"]
-    assert run.n_steps == 1 and np.isnan(run.plant["contact_forces"]).all()
+    assert run.n_steps == 2 and np.isnan(run.plant["contact_forces"]).all()
+    lam = run.controllers[CONTROLLERS[2]]["contact_forces"]
+    assert np.isnan(lam[0]).all() and (lam[1] == 1).all()
+    assert run.controllers[CONTROLLERS[2]]["cone_violation"][0] == 0
+    assert np.isnan(run.controllers[CONTROLLERS[2]]["cone_violation"][1])
 
 
 def test_inspect_shows_the_contacts(tmp_path):

@@ -430,14 +430,14 @@ def _packed_hdr2(key: bytes, n: int) -> bytes:
     return key + _varint(8 * n)
 
 
-def _finite_float(x: Any, what: str) -> float:
+def _as_float(x: Any, what: str) -> float:
+    """A number (NaN allowed: unknown, like the other recorded values)."""
+    if isinstance(x, (str, bytes, bool)):
+        raise InvalidInputError(f"{what} must be a number, got {x!r}")
     try:
-        v = float(x)
+        return float(x)
     except (TypeError, ValueError):
         raise InvalidInputError(f"{what} must be a number, got {x!r}") from None
-    if not math.isfinite(v):
-        raise InvalidInputError(f"{what} must be finite, got {v!r}")
-    return v
 
 
 def _contact_vector(x: Any, rows: int | None, what: str) -> np.ndarray:
@@ -511,8 +511,7 @@ class _ControllerEncoder:
                 lam = _contact_vector(lam, self.contact_rows, "ControllerSample.contact_forces")
                 parts.append(_packed_hdr2(b"\x82\x01", lam.shape[0]))
                 parts.append(lam.tobytes())
-            parts.append(_PACK_CONE(0x89, 0x01, _finite_float(s.cone_violation,
-                                                              "cone_violation")))
+            parts.append(_PACK_CONE(0x89, 0x01, _as_float(s.cone_violation, "cone_violation")))
         lim = s.limits_hit
         if len(lim):
             payload = b"".join([_varint(int(i)) for i in lim])
