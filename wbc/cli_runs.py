@@ -55,6 +55,19 @@ def print_metrics(results) -> None:
                      str(m.limit_hit_steps), _fmt(m.qp_solve_median_us, digits=3),
                      _fmt(m.qp_solve_p99_us, digits=3)))
     _print_table(head, body)
+    contact = [m for m in results if not math.isnan(m.contact_drift_max)]
+    if contact:
+        print()
+        names = list(contact[0].per_controller_cone_violation)
+        head = ("driver", "cone violation max (N)", "violating steps", "min normal force (N)",
+                "contact drift max (m)", "base height change max (m)",
+                *(f"{n} predicted violation max (N)" for n in names))
+        body = [(m.driver, _fmt(m.contact_cone_violation_max, digits=3), str(m.contact_violation_steps),
+                 _fmt(m.contact_normal_force_min, digits=4), _fmt(m.contact_drift_max, digits=2),
+                 _fmt(m.base_height_change_max, digits=3),
+                 *(_fmt(m.per_controller_cone_violation.get(n, float("nan")), digits=3) for n in names))
+                for m in contact]
+        _print_table(head, body)
 
 
 def execute(scenario_ref: str, drivers: list[str], args, what: str) -> int:

@@ -8,10 +8,16 @@ holding. ``generalized_transpose`` is not defined with contacts: the generalized
 eliminates the passive velocities through conservation of momentum, and contacts exchange momentum
 with the environment — asking for it raises :class:`~wbc.exceptions.UndefinedMappingError`.
 
-The null-space torque is a posture spring and damper weighted by the actuated inertia M,
-Γ₀ = −M (k_s (q_a − q_a⁰) + d v_a) (k_s in 1/s², d in 1/s): every joint returns to its initial
-posture with the same natural frequency √k_s whatever its inertia. It acts in the null space of the
-task force (Eq. 24–25), so it never changes the force produced.
+The null-space torque Γ₀ is a posture spring and damper on the whole configuration, base included,
+as an acceleration: q̈_d = −k_s (q ⊖ q⁰) − d v (k_s in 1/s², d in 1/s), realised under the contacts
+by the torques whose constrained acceleration q̈(Γ) = A_c⁻¹ Sᵀ Γ is closest to it in the kinetic-
+energy metric, min ‖q̈(Γ) − q̈_d‖²_A, i.e. Φ_c Γ = S A_c⁻¹ A q̈_d with Φ_c = S A_c⁻¹ Sᵀ (the smallest
+such Γ: the internal-force torques, which move nothing, are left to the holding torques). Every
+coordinate then returns to its initial posture with the natural frequency √k_s whatever its
+inertia. (The free-floating choice Γ₀ = −d M v_a, with M the inertia the actuators see when the
+base floats, does not carry over: with the feet held, M is not the inertia the joints see, and a
+posture spring built on it left the standing humanoid 0.1 rad off after 2.5 s and sinking.) Γ₀ acts
+in the null space of the task force (Eq. 24–25), so it never changes the force produced.
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ from .terms import TaskTerms
 
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the contact-consistent ideal mapping at rank-deficient states."""
+
+POSTURE_RCOND = 1e-10
+"""Eigenvalues of Φ_c below this fraction of the largest count as zero (internal-force torques)."""
 
 CONTACT_CONTROLLERS = ("ideal", "qp")
 """Controllers defined for a robot with contacts."""
@@ -91,14 +100,21 @@ class ContactController(Controller):
         self.shared = shared or _SharedContactTerms(robot, task, self.contacts)
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
-        """Γ₀ = −M (k_s (q_a − q_a⁰) + d v_a), None when both gains are zero."""
+        """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
         if self.null_damping == 0.0 and self.null_stiffness == 0.0:
             return None
-        a = self.robot.actuated_dofs
-        rate = self.null_damping * v[a]
+        qdd = -self.null_damping * v
         if self.null_stiffness > 0.0:
-            rate = rate + self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)[a]
-        return -(terms.actuated_inertia @ rate)
+            qdd = qdd - self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)
+        ct = self.shared(terms)
+        a = self.robot.actuated_dofs
+        acinv = ct.constrained_inverse_inertia
+        rhs = (acinv @ (terms.mass_matrix @ qdd))[a]
+        phi_c = acinv[np.ix_(a, a)]
+        # Φ_c is singular on the internal-force torques: the least-norm solution
+        w, u = np.linalg.eigh(phi_c)
+        keep = w > POSTURE_RCOND * max(float(w[-1]), 1e-300)
+        return u[:, keep] @ ((u[:, keep].T @ rhs) / w[keep])
 
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> ContactCommand:
         ct = self.shared(terms)

@@ -4,6 +4,11 @@ The plant is Pinocchio's forward dynamics (ABA) of the full robot with τ = Sᵀ
 joints), integrated with a fixed step (RK4 or semi-implicit Euler) under a zero-order hold of the
 torques. Every step, every controller of the scenario is evaluated on the same state ("what each
 would have commanded") and one of them, the *driver*, drives the plant.
+
+With ``[[contacts]]`` the plant is :class:`wbc.contact_plant.ContactPlant` (Pinocchio's constrained
+dynamics, rigid contacts anchored where the contact frames are at the start, Baumgarte
+stabilisation), the controllers are the contact-aware ones of :mod:`wbc.contact_controllers`, and
+the run records the simulator's contact forces and those each controller's torques would cause.
 """
 
 from __future__ import annotations
@@ -314,6 +319,15 @@ class RunMetrics:
             log-spaced histogram (±6 %).
         qp_fallbacks: QP steps that fell back to scaled ideal torques.
         steps: steps simulated; wall_time: s; interrupted: stopped by Ctrl-C.
+        contact_cone_violation_max: with contacts, the largest violation of the linearised
+            friction cones / CoP limits by the simulator's contact forces, N (the rigid contacts
+            of the simulator never slip or lift; a real contact would have where this is > 0).
+        contact_violation_steps: steps where that violation exceeded 1e-6 N.
+        contact_normal_force_min: smallest normal force of a unilateral contact, N (< 0: pulling).
+        contact_drift_max: largest position drift of a contact frame from its anchor, m.
+        base_height_change_max: largest |z − z₀| of the free-flyer base, m (contacts only).
+        per_controller_cone_violation: largest cone violation that each controller's torques
+            would have caused, N.
     """
 
     driver: str
@@ -334,6 +348,12 @@ class RunMetrics:
     wall_time: float = 0.0
     interrupted: bool = False
     per_controller_force_ratio: dict[str, float] = field(default_factory=dict)
+    contact_cone_violation_max: float = float("nan")
+    contact_violation_steps: int = 0
+    contact_normal_force_min: float = float("nan")
+    contact_drift_max: float = float("nan")
+    base_height_change_max: float = float("nan")
+    per_controller_cone_violation: dict[str, float] = field(default_factory=dict)
 
     def as_strings(self) -> dict[str, str]:
         """Flat string dictionary (for MCAP metadata)."""
@@ -405,6 +425,7 @@ class _MetricsAccumulator:
         self.n = 0
         self.last_error = float("nan")
         self.last_above = -1  # last step whose error exceeded the tolerance
+        self.normal_rows: list[int] = []  # rows of λ holding the normal force of a unilateral contact
 
     def add(self, i: int, error: float, commands: dict[str, Command], fd: np.ndarray):
         if error == error:  # not NaN
@@ -442,6 +463,36 @@ class _MetricsAccumulator:
             self.m.damped_steps += 1
         self.n = i + 1
 
+    def add_contacts(self, plant, commands: dict[str, Command], q: np.ndarray, z0: float | None):
+        """Contact statistics of one step: the simulator's forces, drift, base height, and the
+        cone violation each controller's torques would have caused."""
+        m = self.m
+        if m.contact_drift_max != m.contact_drift_max:  # first call
+            m.contact_cone_violation_max, m.contact_drift_max = 0.0, 0.0
+            m.contact_normal_force_min = math.inf
+            m.base_height_change_max = 0.0 if z0 is not None else float("nan")
+        viol = plant.cone_violation()
+        if viol > m.contact_cone_violation_max:
+            m.contact_cone_violation_max = viol
+        if viol > 1e-6:
+            m.contact_violation_steps += 1
+        lam = plant.contact_forces
+        for row in self.normal_rows:
+            if lam[row] < m.contact_normal_force_min:
+                m.contact_normal_force_min = float(lam[row])
+        drift = plant.constraint_error(q)[0]
+        if drift > m.contact_drift_max:
+            m.contact_drift_max = drift
+        if z0 is not None:
+            dz = abs(float(q[2]) - z0)
+            if dz > m.base_height_change_max:
+                m.base_height_change_max = dz
+        per = m.per_controller_cone_violation
+        for name, cmd in commands.items():
+            cv = getattr(cmd, "cone_violation", 0.0)
+            if cv > per.get(name, 0.0) or name not in per:
+                per[name] = float(cv)
+
     def finish(self, wall: float, interrupted: bool) -> RunMetrics:
         m, n = self.m, self.n
         m.steps, m.wall_time, m.interrupted = n, wall, interrupted
@@ -463,6 +514,8 @@ class _MetricsAccumulator:
         for name, stream in self.ratio_by.items():
             if stream.n:
                 m.per_controller_force_ratio[name] = stream.mean()
+        if m.contact_normal_force_min == math.inf:  # contacts, but none unilateral
+            m.contact_normal_force_min = float("nan")
         return m
 
 
@@ -696,6 +749,20 @@ def prepare(scenario: Scenario, seed: int = 0) -> RunSetup:
         raise ScenarioError(
             f"task has {task.dim} rows but the robot has only {robot.num_actuated} actuated joints",
             path=scenario.source, key="task.axes")
+    if scenario.contacts:
+        from .contact_controllers import make_contact_controllers
+        from .contact_plant import build_contact_plant, contact_initial_state
+
+        q0, _ = contact_initial_state(robot, scenario, seed)
+        make_contact_controllers(scenario.controllers, robot, task, scenario.contacts,
+                                 null_damping=scenario.null_damping,
+                                 null_stiffness=scenario.null_stiffness, posture=q0)
+        build_contact_plant(robot, scenario, q0)
+        return RunSetup(scenario, robot, task, seed)
+    if scenario.null_stiffness:
+        raise ScenarioError("null_stiffness (the posture spring) is used only with [[contacts]]; "
+                            "free-floating scenarios damp the null space with null_damping",
+                            path=scenario.source, key="null_stiffness")
     for name in scenario.controllers:
         make_controller(name, robot, task, scenario.null_damping)
     initial_state(robot, scenario, seed)
@@ -716,14 +783,31 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
         raise ScenarioError(
             f"driver {driver!r} is not among the scenario's controllers {list(sc.controllers)}",
             path=sc.source, key="controllers")
-    controllers = {n: make_controller(n, robot, task, sc.null_damping) for n in sc.controllers}
-    plant = Plant(robot, sc.dt, sc.integrator)
-    q, v = initial_state(robot, sc, setup.seed)
+    contacts = sc.contacts
+    if contacts:
+        from .contact_controllers import make_contact_controllers
+        from .contact_plant import build_contact_plant, contact_initial_state
+
+        q, v = contact_initial_state(robot, sc, setup.seed)
+        controllers = make_contact_controllers(sc.controllers, robot, task, contacts,
+                                               null_damping=sc.null_damping,
+                                               null_stiffness=sc.null_stiffness, posture=q)
+        plant = build_contact_plant(robot, sc, q)
+    else:
+        controllers = {n: make_controller(n, robot, task, sc.null_damping) for n in sc.controllers}
+        plant = Plant(robot, sc.dt, sc.integrator)
+        q, v = initial_state(robot, sc, setup.seed)
     steps, dt = sc.steps, sc.dt
     terms = compute_terms(robot, q, task, v)
     ref = Reference(sc, task, terms.frame_placement.translation.copy(),
                     terms.frame_placement.rotation.copy())
     acc = _MetricsAccumulator(driver, steps, dt, sc.settle_tolerance, controllers)
+    z0 = float(q[2]) if contacts and robot.has_free_flyer else None
+    row = 0
+    for c in contacts:
+        if c.unilateral:
+            acc.normal_rows.append(row + 2)
+        row += c.dim
     run = run_name or driver
     rec = recorder
     links = None
@@ -741,7 +825,9 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
         joint_names = [model.names[j] for j in joint_ids]
         jq = _index_or_slice([model.idx_qs[j] for j in joint_ids])
         jv = _index_or_slice([model.idx_vs[j] for j in joint_ids])
-        rec.begin_run(run, joint_names=joint_names, controllers=list(sc.controllers))
+        rec.begin_run(run, joint_names=joint_names, controllers=list(sc.controllers),
+                      contacts=[(c.frame, c.dim, c.friction if c.unilateral else None)
+                                for c in contacts])
         # one sample object per stream, refilled every step (the recorder encodes at once)
         plant_sample = PlantSample(time_s=0.0, q=q, v=v, ee_position=q, target_position=q,
                                    tracking_error=0.0, momentum=q, kinetic_energy=0.0)
@@ -777,21 +863,29 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
             acc.add(i, error, commands, fd)
             tau_full = np.zeros(nv)
             tau_full[act] = drive.tau_applied
+            # the plant first: with contacts its forces at (q, v, τ) are recorded with this step
+            q_next, v_next = plant.step(q, v, tau_full)
+            if contacts:
+                acc.add_contacts(plant, commands, q, z0)
             if rec is not None:
                 ps = plant_sample
                 ps.time_s, ps.q, ps.v, ps.ee_position, ps.target_position = t, q, v, p, target
                 ps.tracking_error = 0.0 if error != error else error
                 ps.momentum, ps.kinetic_energy = plant.momentum_and_energy(q, v)
+                if contacts:
+                    ps.contact_forces = plant.contact_forces
                 for s, n in record:
                     c = commands[n]
                     s.force_desired, s.force, s.tau, s.limits_hit = fd, c.force, c.tau_applied, \
                         c.limits_hit
                     s.status, s.iterations, s.solve_time_s, s.fallback, s.damped = \
                         c.status, c.iterations, c.solve_time, c.fallback, c.damped
+                    if contacts:
+                        s.contact_forces, s.cone_violation = c.contact_forces, c.cone_violation
                 rec.write_step(run, t, plant=ps, links=links(q), joint_positions=q[jq],
                                joint_velocities=v[jv], joint_efforts=tau_full[jv],
                                controllers=samples)
-            q, v = plant.step(q, v, tau_full)
+            q, v = q_next, v_next
             # one dot product each; the exact test only when it fails (overflow of a finite state)
             if not math.isfinite(q @ q + v @ v) and not (np.isfinite(q).all()
                                                           and np.isfinite(v).all()):
