@@ -103,9 +103,19 @@ SCENARIO_OVERRIDES: dict[str, dict[str, Any]] = {
 }
 """Scenario fields replaced for a row (``dataclasses.replace`` of the loaded scenario)."""
 
-ALL_SCENARIOS = BENCH_SCENARIOS + EXTRA_SCENARIOS
+CONTACT_SCENARIOS: tuple[tuple[str, str], ...] = (
+    ("humanoid+contacts", "humanoid_standing_push"),
+    ("dual_arm+grasp", "dual_arm_satellite_braced"),
+)
+"""Rows of robots in contact (issue 8): the humanoid standing on both soles (surface contacts,
+gravity) pushing with its right hand, and the dual-arm satellite braced by a grasp. Their
+controllers are the contact-aware ``ideal`` and ``qp`` (and ``qp warm``: ProxSuite every step);
+the generalized transpose is not defined with contacts."""
+
+ALL_SCENARIOS = BENCH_SCENARIOS + EXTRA_SCENARIOS + CONTACT_SCENARIOS
 
 CONTROLLER_VARIANTS: tuple[str, ...] = ("generalized_transpose", "ideal", "qp", "qp warm", "qp cold")
+CONTACT_VARIANTS: tuple[str, ...] = ("ideal", "qp", "qp warm")
 FLOOR = "pinocchio floor"
 """crba + computeFrameJacobian + nonLinearEffects."""
 FLOOR_AJ = "pinocchio crba+J"
@@ -320,6 +330,21 @@ def random_walk_states(robot, task, n: int, seed: int, dt: float = 1e-3) -> Stat
 # ---------------------------------------------------------------------------------- per step
 
 
+def make_contact_variant(label: str, setup):
+    """The contact-aware controller of a row of a scenario with contacts (``qp warm``: the contact
+    QP with ``shortcut=False``, ProxSuite at every step)."""
+    from .contact_controllers import ContactQPControllerAdapter, make_contact_controllers
+    from .contact_plant import contact_initial_state
+
+    sc, robot, task = setup.scenario, setup.robot, setup.task
+    q0, _ = contact_initial_state(robot, sc, setup.seed)
+    kw = {"null_damping": sc.null_damping, "null_stiffness": sc.null_stiffness, "posture": q0}
+    if label == "qp warm":
+        return ContactQPControllerAdapter(robot, task, sc.contacts, qp_settings={"shortcut": False},
+                                          **kw)
+    return make_contact_controllers([label], robot, task, sc.contacts, **kw)[label]
+
+
 def make_variant(label: str, robot, task, null_damping: float):
     """The controller of a table row (see the module doc for ``qp warm`` / ``qp cold``)."""
     from .controllers import QPControllerAdapter, make_controller
@@ -383,11 +408,15 @@ def bench_controllers(setup, states: States, warmup: int,
 
     robot, task = setup.robot, setup.task
     nd = setup.scenario.null_damping if hasattr(setup, "scenario") else 0.0
+    contacts = getattr(getattr(setup, "scenario", None), "contacts", ())
+    if contacts and variants is CONTROLLER_VARIANTS:
+        variants = CONTACT_VARIANTS
     base = {"robot": states.robot_name, "scenario": states.scenario, "nv": robot.nv,
-            "k": robot.num_actuated, "m": task.dim, "states": len(states)}
+            "k": robot.num_actuated, "m": task.dim, "states": len(states),
+            "contacts": sum(c.dim for c in contacts)}
     rows = []
     for label in variants:
-        ctrl = make_variant(label, robot, task, nd)
+        ctrl = make_contact_variant(label, setup) if contacts else make_variant(label, robot, task, nd)
 
         def step(q, v, f, ctrl=ctrl):
             terms = compute_terms(robot, q, task, v)

@@ -163,16 +163,19 @@ class ContactQPControllerAdapter(ContactController):
 
     name = "qp"
 
-    def __init__(self, robot: Robot, task: Task, contacts, null_damping: float = 0.0, **kwargs):
+    def __init__(self, robot: Robot, task: Task, contacts, null_damping: float = 0.0, *,
+                 qp_settings: dict | None = None, **kwargs):
         super().__init__(robot, task, contacts, null_damping, **kwargs)
         from .contact_qp import ContactQPController
 
-        self.qp = ContactQPController(robot, task, self.contacts, torque_limits=(self.lower, self.upper))
+        self.qp = ContactQPController(robot, task, self.contacts, torque_limits=(self.lower, self.upper),
+                                      **(qp_settings or {}))
 
     def _contact_torques(self, ct, terms, v, force):
         sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=ct)
         extra = {"status": str(sol.status), "iterations": int(sol.iterations),
-                 "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False))}
+                 "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False)),
+                 "solver_status": str(sol.solver_status)}
         return np.asarray(sol.tau, dtype=float), extra
 
 
