@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .contacts import Contact, as_contacts, split_forces
+from .contacts import Contact, as_contacts, cone_row_scale, stacked_cone
 from .controllers import Command, Controller
 from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
 from .robot import Robot
@@ -98,6 +98,10 @@ class ContactController(Controller):
         if self.null_stiffness > 0 and self.posture is None:
             raise InvalidInputError("null_stiffness > 0 needs the posture (configuration) to return to")
         self.shared = shared or _SharedContactTerms(robot, task, self.contacts)
+        cmat, lower = stacked_cone(self.contacts)
+        scale = cone_row_scale(self.contacts)
+        # rows in N: violation = max(0, max((b − C λ) · scale))
+        self._cone = (cmat * scale[:, None], lower * scale) if cmat.shape[0] else None
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
@@ -125,8 +129,9 @@ class ContactController(Controller):
         hit = np.flatnonzero((tau >= self._upper_hit) | (tau <= self._lower_hit))
         lam = ct.contact_forces(applied)
         force = ct.produced_force(applied - ct.holding_torques)
-        violation = max((c.violation(f) for c, f in zip(self.contacts, split_forces(self.contacts, lam),
-                                                         strict=True)), default=0.0)
+        violation = 0.0
+        if self._cone is not None:
+            violation = max(0.0, float((self._cone[1] - self._cone[0] @ lam).max()))
         return ContactCommand(self.name, tau, applied, force, hit, solve_time=elapsed,
                               contact_forces=lam, cone_violation=violation,
                               holding_residual=float(ct.holding_residual), **extra)
