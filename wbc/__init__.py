@@ -7,9 +7,16 @@ The public API:
 * :func:`ideal_torques` — the dynamically consistent mapping (Eq. 24–25);
 * :func:`achieved_force` — the force that torques produce (Eq. 23);
 * :func:`compute_terms` — the per-state terms (A, L, J, Λ, J̄, Φ, X, J*) shared by the mappings;
-* :class:`QPController` — the torque-limited QP (when installed with its solver).
+* :class:`QPController` — the torque-limited QP (when installed with its solver);
+* robots in contact (:mod:`wbc.contacts`): :class:`Contact`, :func:`compute_contact_terms`,
+  :func:`contact_ideal_torques` (the contact-consistent mapping) and :class:`ContactQPController`
+  (torque limits, friction cones, centre-of-pressure limits).
 """
 
+from .contact_mappings import contact_ideal_torques
+from .contact_qp import ContactQPController, ContactSolution
+from .contact_terms import ContactTerms, compute_contact_terms
+from .contacts import Contact
 from .exceptions import (
     InvalidInputError,
     ModelError,
@@ -35,6 +42,10 @@ from .terms import TaskTerms, compute_terms
 __version__ = "0.1.0"
 
 __all__ = [
+    "Contact",
+    "ContactQPController",
+    "ContactSolution",
+    "ContactTerms",
     "InvalidInputError",
     "ModelError",
     "QPController",
@@ -49,7 +60,9 @@ __all__ = [
     "UnknownJointError",
     "WbcError",
     "achieved_force",
+    "compute_contact_terms",
     "compute_terms",
+    "contact_ideal_torques",
     "generalized_jacobian",
     "generalized_transpose_torques",
     "ideal_torques",
