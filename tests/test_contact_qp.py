@@ -119,7 +119,9 @@ def test_binding_cones_and_limits_are_kept_and_optimal(humanoid, mu, force, limi
     # ProxSuite (+ polish) and the active-set method alone give the same torques
     prox = ContactQPController(robot, TASK, cs, torque_limits=limit, shortcut=False).solve(q, v, force)
     assert prox.solver_status == "PROXQP_SOLVED" and prox.polished and prox.iterations > 0
-    assert np.abs(prox.tau - sol.tau).max() <= 1e-9 * np.abs(sol.tau).max()
+    # (1e-8: H has eigenvalues ~1e-8 of its largest along the internal-force torques, which only
+    # the ε-term fixes; every solver's answer is that accurate along them, module doc)
+    assert np.abs(prox.tau - sol.tau).max() <= 1e-8 * np.abs(sol.tau).max()
     ct = compute_contact_terms(robot, q, TASK, cs, v)
     check_solution(sol, qp, ct)
     ideal = contact_ideal_torques(robot, q, TASK, cs, force, terms=ct)
@@ -129,7 +131,7 @@ def test_binding_cones_and_limits_are_kept_and_optimal(humanoid, mu, force, limi
     assert ref is not None
     scale = abs(float(mats.g @ ref)) + abs(float(ref @ mats.H @ ref)) + 1e-300
     assert mats.objective(sol.tau) <= mats.objective(ref) + 1e-10 * scale
-    assert np.abs(sol.tau - ref).max() <= 1e-5 * np.abs(ref).max()
+    assert np.abs(sol.tau - ref).max() <= 1e-8 * np.abs(ref).max()  # unique: the same torques
     # the torques through Pinocchio's constrained dynamics cause the reported contact forces
     _, lam = constrained_dynamics(robot, cs, q, v, sol.tau)
     assert np.allclose(lam, sol.contact_forces, rtol=1e-9, atol=1e-7)
@@ -173,6 +175,7 @@ def test_random_robots_against_an_independent_solver(seed, n, mu, limit, data):
     assert ref is not None
     scale = abs(float(mats.g @ ref)) + abs(float(ref @ mats.H @ ref)) + 1e-300
     assert mats.objective(sol.tau) <= mats.objective(ref) + 1e-8 * scale
+    assert np.abs(sol.tau - ref).max() <= 1e-6 * np.abs(ref).max()  # unique: the same torques
 
 
 def test_warm_started_sequence_equals_fresh_solves(humanoid):
@@ -188,10 +191,50 @@ def test_warm_started_sequence_equals_fresh_solves(humanoid):
         b = ContactQPController(robot, TASK, cs, torque_limits=1e4).solve(q, v, force)
         c = prox.solve(q, v, force)  # persistent ProxSuite problem, updated and warm-started
         assert a.success and b.success and c.success and c.solver_status == "PROXQP_SOLVED"
-        assert np.abs(a.tau - b.tau).max() <= 1e-9 * np.abs(b.tau).max()
+        assert np.abs(a.tau - b.tau).max() <= 1e-8 * np.abs(b.tau).max()
         assert np.abs(c.tau - b.tau).max() <= 1e-7 * np.abs(b.tau).max()
         statuses.append(a.solver_status)
     assert statuses[1:] == ["active_set"] * 3  # warm-started from the previous working set
+
+
+def test_binding_limits_do_not_throw_the_robot_around():
+    """The standing humanoid on a slippery floor asked for 250 N sideways: the torque limits bind.
+    A force-only primary would reach ~225 N by accelerating the body at ~7e4 rad/s² (the force
+    null space free) and load one foot with ~4900 N; the null-space motion term keeps the
+    accelerations at those of the ideal torques for the same force and the weight on both feet."""
+    import dataclasses
+
+    from wbc.contact_plant import contact_initial_state
+    from wbc.scenario import load_scenario
+    from wbc.simulation import build_robot, scenario_task
+
+    sc = load_scenario("humanoid_standing_push")
+    robot, task = build_robot(sc), scenario_task(sc)
+    q, v = contact_initial_state(robot, sc)
+    slippery = [dataclasses.replace(c, friction=0.05) for c in sc.contacts]
+    limits = (robot.torque_lower, robot.torque_upper)
+    force = np.array([0.0, 250.0, 0.0])
+    ct = compute_contact_terms(robot, q, task, slippery, v)
+    qp = ContactQPController(robot, task, slippery, torque_limits=limits)
+    sol = qp.solve(q, v, force, terms=ct)
+    assert sol.success and sol.active_limits.size > 0
+    check_solution(sol, qp, ct)
+    produced = float(np.linalg.norm(sol.force))
+    assert 150.0 < produced < 250.0
+    # the ideal torques for the force produced (limits ignored) accelerate the robot this much
+    same = contact_ideal_torques(robot, q, task, slippery, sol.force, v=v, terms=ct)
+    assert np.abs(ct.acceleration(sol.tau)).max() < 1.5 * np.abs(ct.acceleration(same)).max()
+    normals = sol.contact_forces[[2, 8]]
+    weight = pin.computeTotalMass(robot.model) * 9.81
+    assert normals.min() > 0.2 * weight and normals.sum() < 1.5 * weight
+    # the independent solver finds the same torques on the same problem
+    ref = reference(qp.matrices(ct, force))
+    assert np.abs(sol.tau - ref).max() <= 1e-8 * np.abs(ref).max()
+    # a smaller motion weight buys force with motion (the trade-off is monotone)
+    greedy = ContactQPController(robot, task, slippery, torque_limits=limits, motion_weight=1e-4)
+    more = greedy.solve(q, v, force, terms=ct)
+    assert np.linalg.norm(more.force) > produced + 10.0
+    assert np.abs(ct.acceleration(more.tau)).max() > 5 * np.abs(ct.acceleration(sol.tau)).max()
 
 
 # ---------------------------------------------------------------- failures
@@ -223,6 +266,8 @@ def test_bad_inputs(humanoid):
         ContactQPController(robot, TASK, FEET, eps_absolute=1e-9)
     with pytest.raises(wbc.InvalidInputError, match="secondary_weight"):
         ContactQPController(robot, TASK, FEET, secondary_weight=0.0)
+    with pytest.raises(wbc.InvalidInputError, match="motion_weight"):
+        ContactQPController(robot, TASK, FEET, motion_weight=-1.0)
     with pytest.raises(wbc.UnknownFrameError):
         ContactQPController(robot, TASK, Contact("nowhere"))
     other = compute_contact_terms(robot, q, TASK, FEET[:1])

@@ -309,3 +309,45 @@ def test_generalized_jacobian_undefined_with_contacts_and_validation():
     damped = contact_ideal_torques(robot, q, wbc.Task("right_palm"), FEET, np.ones(3), damping=1e-3,
                                    terms=ct)
     assert np.isfinite(damped).all()
+
+
+@settings(max_examples=15)
+@given(seed=st.integers(0, 10_000), n=st.integers(7, 11), data=st.data())
+def test_structured_path_equals_the_general_one(seed, n, data):
+    """With the passive coordinates first the terms use L⁻¹Sᵀ = [0; L_M⁻¹], the projector
+    I − Q₁Q₁ᵀ instead of Q_⊥ and a 6 × 6 Woodbury solve for Γ_h; the general path (explicit
+    L⁻¹Sᵀ, full Q, QR of B̃ᵀ) must give the same numbers."""
+    robot, _ = random_robot(seed, n_joints=n, gravity=True)
+    contacts = draw_contacts(data, n)
+    rng = np.random.default_rng(seed)
+    q, v = random_state(robot, rng)
+    try:
+        ct = compute_contact_terms(robot, q, wbc.Task("ee"), contacts, v)
+        ct.check_rank()
+    except wbc.RankDeficientError:
+        assume(False)
+    assert ct._fast
+    general = type(ct)(ct.terms, ct.contacts)
+    general._fast = False
+    tau = rng.normal(scale=20.0, size=robot.num_actuated)
+    for name in ("contact_force_map", "contact_force_bias", "torque_to_force", "actuated_task_map",
+                 "mass_normalised_actuation", "constrained_actuation",
+                 "constrained_actuated_inverse_inertia", "inverse_task_inertia"):
+        assert rel(getattr(general, name), getattr(ct, name)) < 1e-9, name
+    assert rel(general.acceleration(tau), ct.acceleration(tau)) < 1e-9
+    b = ct.constrained_actuation
+    assert rel(ct.constrained_actuated_inverse_inertia, b.T @ b) < 1e-9
+    if general.holding_residual < 1e-9 * max(general.unheld_acceleration_norm, 1.0):
+        assert rel(ct.holding_torques, general.holding_torques) < 1e-8
+    assert ct.holding_residual == pytest.approx(general.holding_residual,
+                                                abs=1e-9 * max(ct.unheld_acceleration_norm, 1.0))
+
+
+def test_holding_woodbury_equals_the_qr_of_b(monkeypatch):
+    robot = load_humanoid()
+    q = crouched(robot)
+    fast = compute_contact_terms(robot, q, wbc.Task("right_palm"), FEET)
+    monkeypatch.setattr("wbc.contact_terms._HOLD_FAST_RCOND", 2.0)  # never taken
+    slow = type(fast)(fast.terms, fast.contacts)
+    assert rel(slow.holding_torques, fast.holding_torques) < 1e-11
+    assert slow.holding_residual < 1e-9 and fast.holding_residual < 1e-9

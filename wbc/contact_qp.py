@@ -88,6 +88,10 @@ from .terms import DEFAULT_RCOND
 DEFAULT_SECONDARY_WEIGHT = 1e-8
 """ε of the null-space secondary term, relative to the primary's scale (as :mod:`wbc.qp`)."""
 
+DEFAULT_MOTION_WEIGHT = 0.1
+"""w: weight of the acceleration energy the torques cause outside the task (the null-space motion),
+relative to the task-force error (both in the same unit: A-weighted acceleration energy); module doc."""
+
 DEFAULT_DAMPING = 1e-3
 """Damping of the contact ideal torques used as warm start / fallback when X_c is rank deficient."""
 
@@ -243,7 +247,8 @@ class ContactQPController:
     """
 
     def __init__(self, robot: Robot, task: Task, contacts, torque_limits=None, *, hold: bool = True,
-                 secondary_weight: float = DEFAULT_SECONDARY_WEIGHT, damping: float = DEFAULT_DAMPING,
+                 secondary_weight: float = DEFAULT_SECONDARY_WEIGHT,
+                 motion_weight: float = DEFAULT_MOTION_WEIGHT, damping: float = DEFAULT_DAMPING,
                  rcond: float = DEFAULT_RCOND, polish: bool = True, shortcut: bool = True,
                  **proxsuite_settings):
         if not isinstance(robot, Robot):
@@ -258,13 +263,14 @@ class ContactQPController:
         self._limits = None
         if torque_limits is not None:
             self._limits = parse_torque_limits(torque_limits, robot.num_actuated)
-        for name, value in (("secondary_weight", secondary_weight), ("damping", damping),
-                            ("rcond", rcond)):
+        for name, value in (("secondary_weight", secondary_weight), ("motion_weight", motion_weight),
+                            ("damping", damping), ("rcond", rcond)):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
                     or not np.isfinite(value) or value <= 0:
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
         self.hold = bool(hold)
         self.secondary_weight = float(secondary_weight)
+        self.motion_weight = float(motion_weight)
         self.damping = float(damping)
         self.rcond = float(rcond)
         self.polish = bool(polish)
@@ -282,6 +288,8 @@ class ContactQPController:
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         self._cone = (cmat * scale[:, None], lower * scale)
+        self._nc = sum(c.dim for c in self.contacts)
+        self._limit_hits = None  # (lower, upper, lo, hi): the thresholds of _at_limits, cached
         self._qp = None
         self._work = None  # (row key, working set) of the last polished or active-set step
 
@@ -328,27 +336,23 @@ class ContactQPController:
     def _matrices(self, ct: ContactTerms, force, tau0, ideal) -> ContactQPMatrices:
         t = ct.terms
         k = self.robot.num_actuated
-        u_c, r_c, _ = ct._task_qr
-        b = ct.constrained_actuation
-        P = u_c.T @ b
+        r_c = ct._task_qr[0]
+        P = ct._force_factor
         hold = ct._holding[0] if self.hold else np.zeros(k)
         target = r_c @ force + P @ hold
-        # V = L_M⁻ᵀ E, E an orthonormal basis of the range of D_c
-        d = ct.actuated_task_map
-        m = d.shape[1]
-        uu, s, _ = np.linalg.svd(d, full_matrices=False)
-        rank = int((s > self.rcond * s[0]).sum()) if s.size and s[0] > 0 else 0
-        lm = t.actuated_inertia_cholesky
-        V = linalg.tri_solve(lm, uu[:, :rank], lower=True, trans=True) if rank else np.zeros((k, 0))
-        H2 = t.actuated_inverse_inertia - V @ V.T
-        H2 = 0.5 * (H2 + H2.T)
+        m = P.shape[0]
+        # H = PᵀP + w (Φ_c − PᵀP) + ε Φ, the secondary terms centred on the ideal Γ* (module doc)
+        pp = P.T @ P
+        w = self.motion_weight
         trace = float(np.sum(ct.normalised_singular_values ** 2)) if m else 1.0
         eps = self.secondary_weight * (trace if trace > 0 else 1.0)
-        H = P.T @ P + eps * H2
+        W = ct.constrained_actuated_inverse_inertia - pp
+        W *= w
+        W += eps * t.actuated_inverse_inertia
+        H = pp + W
         H = 0.5 * (H + H.T)
-        ref = hold + (tau0 if tau0 is not None else 0.0)
-        g = -(P.T @ target) - eps * (H2 @ ref)
-        offset = 0.5 * float(target @ target) + 0.5 * eps * float(ref @ H2 @ ref)
+        g = -(P.T @ target) - W @ ideal
+        offset = 0.5 * float(target @ target) + 0.5 * float(ideal @ W @ ideal)
         cmat, lower_c = self._cone
         if cmat.shape[0]:
             G = cmat @ ct.contact_force_map
@@ -385,7 +389,7 @@ class ContactQPController:
                                   or terms.task != task or terms.contacts != self.contacts):
             raise InvalidInputError("terms were computed for another robot, task or contacts")
         lower, upper = self.torque_lower, self.torque_upper
-        nc = sum(c.dim for c in self.contacts)
+        nc = self._nc
         if bad_q:
             tau = np.clip(np.zeros(k), lower, upper)
             return self._done(start, tau=tau, contact_forces=np.full(nc, np.nan),
@@ -592,7 +596,10 @@ class ContactQPController:
             active_cones = np.flatnonzero(gap <= tol)
         else:
             margin, active_cones = float("inf"), np.zeros(0, dtype=int)
-        active = _at_limits(tau, lower, upper)
+        hits = self._limit_hits
+        if hits is None or hits[0] is not lower or hits[1] is not upper:
+            hits = self._limit_hits = (lower, upper, *_limit_thresholds(lower, upper))
+        active = np.flatnonzero((tau <= hits[2]) | (tau >= hits[3]))
         residual = float(ct.holding_residual)
         if self.hold and residual > HOLD_FLAG * max(ct.unheld_acceleration_norm, 1e-300):
             note = (f"the contacts and actuators cannot hold the robot still (holding_residual "
@@ -730,11 +737,12 @@ def _kkt(H, g, lh, x_free, A, b):
     return sol[:k], sol[k:]
 
 
-def _at_limits(tau, lower, upper) -> np.ndarray:
+def _limit_thresholds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): a torque at or beyond them counts as at its limit (1e-9 relative)."""
     fin_l, fin_u = np.isfinite(lower), np.isfinite(upper)
     lo = np.where(fin_l, lower + 1e-9 * np.maximum(1.0, np.where(fin_l, -lower, 0.0)), -np.inf)
     hi = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)), np.inf)
-    return np.flatnonzero((tau <= lo) | (tau >= hi))
+    return lo, hi
 
 
 def _scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -58,18 +58,17 @@ is > 0.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dgeqrf, dorgqr
+from scipy.linalg.lapack import dgeqrf, dgesdd, dorgqr
 
 from . import linalg
 from .contacts import Contact, as_contacts
 from .exceptions import InvalidInputError, RankDeficientError
 from .robot import Robot
 from .task import Task
-from .terms import DEFAULT_RCOND, TaskTerms, compute_terms
+from .terms import DEFAULT_RCOND, TaskTerms, cached_property, compute_terms
 
 CONTACT_RCOND = 1e-9
 """Reciprocal condition number of L⁻¹ J_cᵀ (i.e. of R₁) below which the contacts count as redundant
@@ -78,6 +77,11 @@ CONTACT_RCOND = 1e-9
 HOLD_RCOND = 1e-10
 """Relative singular-value threshold of the minimum-norm least-squares solve of the holding torques
 (directions of B̃ weaker than this are not held; they show in ``holding_residual``)."""
+
+
+_HOLD_FAST_RCOND = 1e-4
+"""rcond of the Cholesky factor of G_b = Q₁,b Q₁,bᵀ above which the holding torques take the
+Woodbury shortcut (cond(B̃) < 1e4); below it the QR of B̃ᵀ (no squared condition number)."""
 
 
 class RedundantContactsError(RankDeficientError):
@@ -129,7 +133,7 @@ class ContactTerms:
         robot, task: as in ``terms``.
     """
 
-    def __init__(self, terms: TaskTerms, contacts: tuple[Contact, ...]):
+    def __init__(self, terms: TaskTerms, contacts: tuple[Contact, ...], frame_ids=None):
         self.terms = terms
         self.contacts = contacts
         self.robot: Robot = terms.robot
@@ -138,6 +142,12 @@ class ContactTerms:
         """Rows of each contact in the stacked λ."""
         self.num_rows = int(sum(self.dims))
         """n_c, the size of the stacked contact force."""
+        robot = self.robot
+        self._frame_ids = frame_ids if frame_ids is not None else \
+            tuple(robot.frame_id(c.frame) for c in contacts)
+        # passive coordinates first (a floating base) or none (a fixed base): L⁻¹Sᵀ = [0; L_M⁻¹]
+        self._fast = bool(robot._contiguous or robot.passive_dofs.size == 0)
+        self._nb = int(robot.passive_dofs.size)
 
     # ---------------------------------------------------------------- kinematics
     @cached_property
@@ -151,10 +161,10 @@ class ContactTerms:
             return out
         pin.computeJointJacobians(model, data, self.terms.q)
         row = 0
-        for c in self.contacts:
-            j6 = np.asarray(pin.getFrameJacobian(model, data, robot.frame_id(c.frame), pin.LOCAL))
-            out[row:row + c.dim] = j6.reshape(6, nv)[:c.dim]
-            row += c.dim
+        for dim, fid in zip(self.dims, self._frame_ids, strict=True):
+            j6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+            out[row:row + dim] = j6.reshape(6, nv)[:dim]
+            row += dim
         return out
 
     @cached_property
@@ -173,40 +183,42 @@ class ContactTerms:
         model, data = robot.model, robot.data
         pin.forwardKinematics(model, data, self.terms.q, v, np.zeros(robot.nv))
         row = 0
-        for c in self.contacts:
-            fid = robot.frame_id(c.frame)
-            if c.dim == 3:
+        for dim, fid in zip(self.dims, self._frame_ids, strict=True):
+            if dim == 3:
                 out[row:row + 3] = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL).linear
             else:
                 out[row:row + 6] = pin.getFrameAcceleration(model, data, fid, pin.LOCAL).vector
-            row += c.dim
+            row += dim
         return out
 
     # ---------------------------------------------------------------- the projection (C7)
     @cached_property
-    def _whitened(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(Ŝ, Ĵ, ĥ, W) = L⁻¹ (Sᵀ, Jᵀ, h, J_cᵀ) in one triangular solve."""
+    def _whitened(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ĥ, W) = L⁻¹ (h, J_cᵀ) in one triangular solve (Ĵ = L⁻¹Jᵀ is ``terms._c_full``)."""
         t, robot = self.terms, self.robot
-        k, m, nc = robot.num_actuated, self.task.dim, self.num_rows
-        rhs = np.empty((robot.nv, k + m + 1 + nc))
-        rhs[:, :k] = robot.selection.T
-        rhs[:, k:k + m] = t.jacobian.T
-        rhs[:, k + m] = t.nonlinear_effects
-        rhs[:, k + m + 1:] = self.contact_jacobian.T
+        nc = self.num_rows
+        rhs = np.empty((robot.nv, 1 + nc), order="F")
+        rhs[:, 0] = t.nonlinear_effects
+        rhs[:, 1:] = self.contact_jacobian.T
         out = linalg.tri_solve(t.cholesky, rhs, lower=True)
-        return out[:, :k], out[:, k:k + m], out[:, k + m], out[:, k + m + 1:]
+        return out[:, 0], out[:, 1:]
+
+    @cached_property
+    def _s_hat(self) -> np.ndarray:
+        """Ŝ = L⁻¹ Sᵀ, nv × k (only built when the passive coordinates are not first)."""
+        return linalg.tri_solve(self.terms.cholesky, self.robot.selection.T, lower=True)
 
     @cached_property
     def _qr(self) -> tuple[np.ndarray, np.ndarray]:
-        """(Q, R₁): full QR of W = L⁻¹ J_cᵀ, Q nv × nv orthogonal, R₁ n_c × n_c (rank checked).
+        """(Q₁, R₁): thin QR of W = L⁻¹ J_cᵀ, Q₁ nv × n_c orthonormal, R₁ n_c × n_c (rank checked).
 
         Raises:
             RedundantContactsError: J_c is not of full row rank.
         """
         nv, nc = self.robot.nv, self.num_rows
         if nc == 0:
-            return np.eye(nv), np.zeros((0, 0))
-        w = self._whitened[3]
+            return np.zeros((nv, 0)), np.zeros((0, 0))
+        w = self._whitened[1]
         frames = [c.frame for c in self.contacts]
         if nc > nv:
             s = np.linalg.svd(w, compute_uv=False)
@@ -222,25 +234,59 @@ class ContactTerms:
             rank = int((s > CONTACT_RCOND * s.max()).sum()) if s.max() > 0 else 0
             cond = float(s.max() / s.min()) if s.min() > 0 else float("inf")
             raise RedundantContactsError(min(rank, nc - 1), nc, cond, frames)
-        work = np.zeros((nv, nv))
+        self._reflectors = (qr, tau)
+        q1, _, info = dorgqr(qr, tau)
+        if info != 0:  # pragma: no cover
+            raise InvalidInputError(f"QR of the contact Jacobian failed (LAPACK info {info})")
+        return q1, r1
+
+    @cached_property
+    def _q_perp(self) -> np.ndarray:
+        """Q_⊥, nv × (nv − n_c): orthonormal basis of the complement of the range of W (built
+        only on demand: the step itself works with P_⊥ = I − Q₁Q₁ᵀ)."""
+        nv, nc = self.robot.nv, self.num_rows
+        q1 = self._qr[0]
+        if nc == 0:
+            return np.eye(nv)
+        qr, tau = self._reflectors
+        work = np.zeros((nv, nv), order="F")
         work[:, :nc] = qr
         q, _, info = dorgqr(work, tau)
         if info != 0:  # pragma: no cover
             raise InvalidInputError(f"QR of the contact Jacobian failed (LAPACK info {info})")
-        return q, r1
+        del q1
+        return q[:, nc:]
+
+    def _perp(self, x: np.ndarray) -> np.ndarray:
+        """P_⊥ x = x − Q₁ (Q₁ᵀ x): the part of x (whitened coordinates) the contacts leave free."""
+        q1 = self._qr[0]
+        return x - q1 @ (q1.T @ x) if self.num_rows else x.copy()
 
     @cached_property
-    def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                  np.ndarray]:
-        """(B, C, r, Q₁ᵀŜ, Q₁ᵀĥ, Q_⊥) of (C7)–(C8)."""
-        s_hat, j_hat, h_hat, _ = self._whitened
-        q, _ = self._qr
-        nc = self.num_rows
-        k, m = s_hat.shape[1], j_hat.shape[1]
-        stacked = q.T @ np.hstack((s_hat, j_hat, h_hat[:, None]))
-        top, bot = stacked[:nc], stacked[nc:]
-        return (bot[:, :k], bot[:, k:k + m], bot[:, k + m], top[:, :k], top[:, k + m],
-                q[:, nc:])
+    def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ĵ_⊥, ĥ_⊥, Q₁ᵀĥ) with Ĵ_⊥ = P_⊥ Ĵ = Q_⊥ C and ĥ_⊥ = P_⊥ ĥ = Q_⊥ r (C7)."""
+        h_hat = self._whitened[0]
+        j_hat = self.terms._c_full
+        q1 = self._qr[0]
+        if not self.num_rows:
+            return j_hat.copy(), h_hat.copy(), np.zeros(0)
+        x = np.empty((j_hat.shape[0], j_hat.shape[1] + 1), order="F")
+        x[:, :-1] = j_hat
+        x[:, -1] = h_hat
+        top = q1.T @ x
+        perp = x - q1 @ top
+        return perp[:, :-1], perp[:, -1], top[:, -1]
+
+    @cached_property
+    def _s_top(self) -> np.ndarray:
+        """T = Q₁ᵀ Ŝ, n_c × k (= (L_M⁻ᵀ Q₁,a)ᵀ with the passive coordinates first)."""
+        if not self.num_rows:
+            return np.zeros((0, self.robot.num_actuated))
+        q1 = self._qr[0]
+        if self._fast:
+            lm = self.terms.actuated_inertia_cholesky
+            return linalg.tri_solve(lm, q1[self._nb:], lower=True, trans=True).T
+        return q1.T @ self._s_hat
 
     # ---------------------------------------------------------------- contact forces (C3, C8)
     @cached_property
@@ -256,7 +302,7 @@ class ContactTerms:
         """K = Λ_c J_c A⁻¹ Sᵀ = R₁⁻¹ Q₁ᵀ Ŝ, n_c × k: λ(Γ) = λ₀ − K Γ (C3)."""
         if not self.num_rows:
             return np.zeros((0, self.robot.num_actuated))
-        return linalg.tri_solve(self._qr[1], self._projected[3], lower=False)
+        return linalg.tri_solve(self._qr[1], self._s_top, lower=False)
 
     @cached_property
     def contact_force_bias(self) -> np.ndarray:
@@ -265,7 +311,7 @@ class ContactTerms:
         if not self.num_rows:
             return np.zeros(0)
         r1 = self._qr[1]
-        rhs = self._projected[4] - self._drift_hat
+        rhs = self._projected[2] - self._drift_hat
         return linalg.tri_solve(r1, rhs, lower=False)
 
     @cached_property
@@ -280,59 +326,80 @@ class ContactTerms:
         tau = np.asarray(tau, dtype=float)
         return self.contact_force_bias - self.contact_force_map @ tau
 
+    def _s_times(self, tau: np.ndarray) -> np.ndarray:
+        """Ŝ Γ (nv): [0; L_M⁻¹ Γ] with the passive coordinates first."""
+        if not self._fast:
+            return self._s_hat @ tau
+        out = np.zeros(self.robot.nv)
+        out[self._nb:] = linalg.tri_solve(self.terms.actuated_inertia_cholesky, tau, lower=True)
+        return out
+
     def acceleration(self, tau) -> np.ndarray:
         """q̈ (nv) of the constrained dynamics (C4, computed as C9) for actuated torques Γ (k)."""
         tau = np.asarray(tau, dtype=float)
-        b, _, r, _, _, q_perp = self._projected
-        lt_qdd = q_perp @ (b @ tau - r)
+        lt_qdd = self._perp(self._s_times(tau) - self._whitened[0])
         if self.num_rows:
-            lt_qdd -= self._qr[0][:, :self.num_rows] @ self._drift_hat
+            lt_qdd -= self._qr[0] @ self._drift_hat
         return linalg.tri_solve(self.terms.cholesky, lt_qdd, lower=True, trans=True)
 
     @cached_property
     def constrained_inverse_inertia(self) -> np.ndarray:
         """A_c⁻¹ = A⁻¹ − A⁻¹ J_cᵀ Λ_c J_c A⁻¹ = L⁻ᵀ Q_⊥ Q_⊥ᵀ L⁻¹, nv × nv, PSD (C5, C7)."""
-        q_perp = self._projected[5]
+        q_perp = self._q_perp
         half = linalg.tri_solve(self.terms.cholesky, q_perp, lower=True, trans=True)
         out = half @ half.T
         return 0.5 * (out + out.T)
 
     # ---------------------------------------------------------------- task (C6, C10)
-    @property
+    @cached_property
     def constrained_actuation(self) -> np.ndarray:
-        """B = Q_⊥ᵀ L⁻¹ Sᵀ, (nv − n_c) × k: Φ_c = S A_c⁻¹ Sᵀ = Bᵀ B."""
-        return self._projected[0]
+        """B = Q_⊥ᵀ L⁻¹ Sᵀ, (nv − n_c) × k: Φ_c = S A_c⁻¹ Sᵀ = Bᵀ B (built on demand)."""
+        q_perp = self._q_perp
+        if self._fast:
+            lm = self.terms.actuated_inertia_cholesky
+            return linalg.tri_solve(lm, q_perp[self._nb:], lower=True, trans=True).T
+        return q_perp.T @ self._s_hat
 
-    @property
+    @cached_property
     def constrained_task(self) -> np.ndarray:
-        """C = Q_⊥ᵀ L⁻¹ Jᵀ, (nv − n_c) × m: Λ_t⁻¹ = Cᵀ C."""
-        return self._projected[1]
+        """C = Q_⊥ᵀ L⁻¹ Jᵀ, (nv − n_c) × m: Λ_t⁻¹ = Cᵀ C (built on demand)."""
+        return self._q_perp.T @ self._projected[0]
+
+    @cached_property
+    def constrained_actuated_inverse_inertia(self) -> np.ndarray:
+        """Φ_c = S A_c⁻¹ Sᵀ = Bᵀ B = Φ − Tᵀ T (T = Q₁ᵀ Ŝ), k × k, PSD: Γᵀ Φ_c Γ is the acceleration
+        energy q̈ᵀ A q̈ of the torques under the contacts; Φ − Φ_c = Kᵀ Λ_c⁻¹ K is the part of the
+        free-floating Γᵀ Φ Γ that goes into the contact forces."""
+        t = self._s_top
+        out = self.terms.actuated_inverse_inertia - t.T @ t
+        return 0.5 * (out + out.T)
 
     @cached_property
     def inverse_task_inertia(self) -> np.ndarray:
         """Λ_t⁻¹ = J A_c⁻¹ Jᵀ = Cᵀ C, m × m (1/kg for a linear task)."""
-        c = self._projected[1]
+        c = self._projected[0]
         out = c.T @ c
         return 0.5 * (out + out.T)
 
     @cached_property
-    def _task_qr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(U_C, R_C, s): thin QR C = U_C R_C and the singular values of C relative to the
-        Frobenius norm of Ĵ = L⁻¹ Jᵀ (the same task without contacts): s_i ≪ 1 means the contacts
-        hold that task direction (nearly) still. Zeros when C has fewer rows than m."""
-        c = self._projected[1]
+    def _task_qr(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R_C, s): R of the QR of Ĵ_⊥ = Q_⊥ C (the R of C = U_C R_C) and the singular values of C
+        relative to the Frobenius norm of Ĵ = L⁻¹ Jᵀ (the same task without contacts): s_i ≪ 1
+        means the contacts hold that task direction (nearly) still. Zeros when C has fewer rows
+        than m."""
+        c = self._projected[0]
         m = c.shape[1]
-        if c.shape[0] < m:
-            return np.zeros((c.shape[0], m)), np.zeros((m, m)), np.zeros(m)
-        qr, tau, _, info = dgeqrf(c)
+        if self.robot.nv - self.num_rows < m:
+            return np.zeros((m, m)), np.zeros(m)
+        qr, _, _, info = dgeqrf(c)
         r = _upper(qr, m)
-        u, _, info = dorgqr(qr, tau)
-        top = float(np.sqrt(np.einsum("ij,ij->", self._whitened[1], self._whitened[1])))
-        s = np.linalg.svd(r, compute_uv=False) / (top if top > 0 else 1.0)
-        return u, r, s
+        j_hat = self.terms._c_full
+        top = float(np.sqrt(np.einsum("ij,ij->", j_hat, j_hat)))
+        s = _singular_values(r) / (top if top > 0 else 1.0)
+        return r, s
 
     def _check_task(self) -> None:
-        s = self._task_qr[2]
+        s = self._task_qr[1]
         if s.min(initial=np.inf) < DEFAULT_RCOND or not s.size:
             m = self.task.dim
             rank = int((s >= DEFAULT_RCOND).sum())
@@ -347,10 +414,23 @@ class ContactTerms:
             TaskBlockedError: (a RankDeficientError) the contacts hold a task direction still.
         """
         self._check_task()
-        r = self._task_qr[1]
+        r = self._task_qr[0]
         ri = linalg.tri_solve(r, np.eye(r.shape[0]), lower=False)
         lam = ri @ ri.T
         return 0.5 * (lam + lam.T)
+
+    @cached_property
+    def _force_factor(self) -> np.ndarray:
+        """P = U_Cᵀ B = R_C⁻ᵀ (L_M⁻ᵀ D_c)ᵀ, m × k: ‖X_c Γ − F‖_{Λ_t⁻¹} = ‖P Γ − R_C F‖ and
+        X_c = R_C⁻¹ P (C10; Cᵀ B = L_M⁻ᵀ... transposed: Bᵀ C = L_M⁻ᵀ D_c).
+
+        Raises:
+            TaskBlockedError: Λ_t does not exist.
+        """
+        self._check_task()
+        lm = self.terms.actuated_inertia_cholesky
+        z = linalg.tri_solve(lm, self.actuated_task_map, lower=True, trans=True)  # Bᵀ C, k × m
+        return linalg.tri_solve(self._task_qr[0], z.T, lower=False, trans=True)
 
     @cached_property
     def torque_to_force(self) -> np.ndarray:
@@ -359,9 +439,7 @@ class ContactTerms:
         Raises:
             TaskBlockedError: Λ_t does not exist.
         """
-        self._check_task()
-        u, r, _ = self._task_qr
-        return linalg.tri_solve(r, u.T @ self._projected[0], lower=False)
+        return linalg.tri_solve(self._task_qr[0], self._force_factor, lower=False)
 
     def produced_force(self, tau) -> np.ndarray:
         """F = X_c Γ (C6), N or N·m; when Λ_t does not exist, the least-norm force
@@ -370,18 +448,25 @@ class ContactTerms:
         try:
             return self.torque_to_force @ tau
         except TaskBlockedError:
-            c, b = self._projected[1], self._projected[0]
-            return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ (c.T @ (b @ tau))
+            c = self._projected[0]
+            return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ (c.T @ self._s_times(tau))
 
     @cached_property
     def mass_normalised_actuation(self) -> np.ndarray:
-        """B̃ = B L_M, (nv − n_c) × k (torques in the coordinates y = L_M⁻¹ Γ, ‖y‖² = ΓᵀΦΓ)."""
-        return self._projected[0] @ self.terms.actuated_inertia_cholesky
+        """B̃ = B L_M, (nv − n_c) × k (torques in the coordinates y = L_M⁻¹ Γ, ‖y‖² = ΓᵀΦΓ);
+        Q_⊥,aᵀ with the passive coordinates first."""
+        if self._fast:
+            return self._q_perp[self._nb:].T.copy()
+        return self.constrained_actuation @ self.terms.actuated_inertia_cholesky
 
     @cached_property
     def actuated_task_map(self) -> np.ndarray:
-        """D_c = B̃ᵀ C = L_Mᵀ Bᵀ C, k × m: X_c = Λ_t D_cᵀ L_M⁻¹; D without contacts."""
-        return self.mass_normalised_actuation.T @ self._projected[1]
+        """D_c = B̃ᵀ C = L_Mᵀ Ŝᵀ Ĵ_⊥, k × m: X_c = Λ_t D_cᵀ L_M⁻¹; D without contacts (the
+        actuated rows of Ĵ_⊥ with the passive coordinates first)."""
+        j_perp = self._projected[0]
+        if self._fast:
+            return j_perp[self._nb:].copy()
+        return self.terms.actuated_inertia_cholesky.T @ (self._s_hat.T @ j_perp)
 
     @cached_property
     def _gram(self) -> tuple[np.ndarray | None, float]:
@@ -410,13 +495,13 @@ class ContactTerms:
         so σ_i is the fraction of a task acceleration direction the torques can produce through
         the contacts (all 1 for a fully actuated, contact-free robot). Scale free."""
         self._check_task()
-        r_c = self._task_qr[1]
+        r_c = self._task_qr[0]
         lg = self._gram[0]
         if lg is not None:  # E has the singular values of L_Gᵀ R_C⁻¹ (m × m): EᵀE = R_C⁻ᵀ G_c R_C⁻¹
             e = linalg.tri_solve(r_c, lg, lower=False, trans=True)
         else:
             e = linalg.tri_solve(r_c, self.actuated_task_map.T, lower=False, trans=True)
-        return np.linalg.svd(e, compute_uv=False)
+        return _singular_values(e)
 
     def check_rank(self, rcond: float = DEFAULT_RCOND) -> None:
         """Raise RankDeficientError when X_c has rank below the task dimension m.
@@ -440,13 +525,37 @@ class ContactTerms:
     def _holding(self) -> tuple[np.ndarray, float]:
         """(Γ_h, residual): y_h = B̃⁺ r (minimum-norm least squares), Γ_h = L_M y_h.
 
-        Usually B̃ (p × k, p = nv − n_c) has full row rank p ≤ k: then B̃ᵀ = Q R (QR) and
-        y_h = Q R⁻ᵀ r exactly. Otherwise (p > k, or R ill-conditioned) an SVD-based least squares
-        with the relative threshold HOLD_RCOND.
+        With the passive coordinates first, B̃ = Q_⊥,aᵀ and B̃ B̃ᵀ = I − Q_⊥,bᵀ Q_⊥,b, so (Woodbury,
+        with G_b = Q₁,b Q₁,bᵀ = I − Q_⊥,b Q_⊥,bᵀ, n_b × n_b) the minimum-norm solution of B̃ y = r is
+        y_h = ĥ_⊥,a − Q₁,a Q₁,bᵀ G_b⁻¹ ĥ_⊥,b — one 6 × 6 Cholesky factorisation. B̃ has full row
+        rank iff G_b is invertible (cond(G_b) = cond(B̃)²). When G_b is ill-conditioned, or
+        otherwise, B̃ᵀ = Q R (QR) and y_h = Q R⁻ᵀ r when R is well conditioned, else an SVD-based
+        least squares with the relative threshold HOLD_RCOND.
         """
-        b_tilde = self.mass_normalised_actuation
-        r = self._projected[2]
         lm = self.terms.actuated_inertia_cholesky
+        h_perp = self._projected[1]
+        nb, nc = self._nb, self.num_rows
+        if self._fast and nc and nb <= nc:
+            q1 = self._qr[0]
+            q1b, q1a = q1[:nb], q1[nb:]
+            y = h_perp[nb:].copy()
+            ok = True
+            if nb:
+                try:
+                    lg = linalg.cholesky_lower(q1b @ q1b.T)
+                    ok = linalg.triangular_rcond(lg, lower=True) > _HOLD_FAST_RCOND
+                except linalg.NotPositiveDefinite:
+                    ok = False
+                if ok:
+                    y -= q1a @ (q1b.T @ linalg.cho_solve(lg, h_perp[:nb]))
+            if ok:
+                e = np.empty(self.robot.nv)
+                e[:nb] = 0.0
+                e[nb:] = y
+                e -= self._whitened[0]
+                return lm @ y, float(np.linalg.norm(self._perp(e)))
+        b_tilde = self.mass_normalised_actuation
+        r = self._q_perp.T @ h_perp
         if b_tilde.size == 0:
             return np.zeros(self.robot.num_actuated), float(np.linalg.norm(r))
         p, k = b_tilde.shape
@@ -474,18 +583,31 @@ class ContactTerms:
         ``unheld_acceleration_norm`` (the same norm at zero torque)."""
         return self._holding[1]
 
-    @property
+    @cached_property
     def unheld_acceleration_norm(self) -> float:
-        """‖r‖ = √(q̈ᵀ A q̈) of the acceleration at zero torque and v = 0 (√kg·m/s²)."""
-        return float(np.linalg.norm(self._projected[2]))
+        """‖r‖ = ‖P_⊥ ĥ‖ = √(q̈ᵀ A q̈) of the acceleration at zero torque and v = 0 (√kg·m/s²)."""
+        return float(np.linalg.norm(self._projected[1]))
+
+
+def _singular_values(a: np.ndarray) -> np.ndarray:
+    """Singular values of a small matrix, descending (LAPACK dgesdd without vectors)."""
+    if not a.size:
+        return np.zeros(0)
+    _, s, _, info = dgesdd(a, compute_uv=0)
+    if info != 0:  # pragma: no cover - does not converge only for non-finite input
+        return np.linalg.svd(a, compute_uv=False)
+    return s
 
 
 def _upper(a: np.ndarray, n: int) -> np.ndarray:
-    """The upper triangle of a[:n, :n] (np.triu without its mask construction)."""
-    r = a[:n, :n].copy()
-    for i in range(1, n):
-        r[i, :i] = 0.0
-    return r
+    """The upper triangle of a[:n, :n] (a cached 0/1 mask: np.triu builds its mask every call)."""
+    mask = _TRIU.get(n)
+    if mask is None:
+        mask = _TRIU[n] = np.triu(np.ones((n, n)))
+    return a[:n, :n] * mask
+
+
+_TRIU: dict[int, np.ndarray] = {}
 
 
 def compute_contact_terms(
@@ -513,12 +635,16 @@ def compute_contact_terms(
     """
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
-    contacts = as_contacts(contacts)
-    for c in contacts:
-        robot.frame_id(c.frame)  # UnknownFrameError with the valid names
+    ids = getattr(robot, "_contact_frame_ids", None)
+    if ids is None or ids[0] is not contacts or type(contacts) is not tuple:
+        given = contacts
+        contacts = as_contacts(contacts)
+        ids = (given, contacts, tuple(robot.frame_id(c.frame) for c in contacts))  # UnknownFrameError
+        robot._contact_frame_ids = ids
+    contacts, frame_ids = ids[1], ids[2]
     if terms is None:
         terms = compute_terms(robot, q, task, v)
-    else:
+    elif not (q is terms.q and (v is terms.v or (v is None and terms.v is None))):
         if not isinstance(terms, TaskTerms) or terms.robot is not robot or terms.task != task:
             raise InvalidInputError("terms were computed for another robot or task")
         qv = robot.check_configuration(q)
@@ -528,11 +654,13 @@ def compute_contact_terms(
             terms.v is not None and vv is None and not terms.v.any())
         if not np.array_equal(terms.q, qv) or not same_v:
             raise InvalidInputError("terms were computed at another configuration or velocity")
+    elif not isinstance(terms, TaskTerms) or terms.robot is not robot or terms.task != task:
+        raise InvalidInputError("terms were computed for another robot or task")
     key = (id(terms), contacts)
     cached = getattr(robot, "_contact_terms_cache", None)
     if cached is not None and cached[0] == key and cached[1].terms is terms:
         return cached[1]
-    out = ContactTerms(terms, contacts)
+    out = ContactTerms(terms, contacts, frame_ids)
     out._qr  # noqa: B018  (RedundantContactsError now, not at the first use)
     robot._contact_terms_cache = (key, out)
     return out
