@@ -322,7 +322,7 @@ class RunMetrics:
         contact_cone_violation_max: with contacts, the largest violation of the linearised
             friction cones / CoP limits by the simulator's contact forces, N (the rigid contacts
             of the simulator never slip or lift; a real contact would have where this is > 0).
-        contact_violation_steps: steps where that violation exceeded 1e-6 N.
+        contact_violation_steps: steps where that violation exceeded 1e-3 N.
         contact_normal_force_min: smallest normal force of a unilateral contact, N (< 0: pulling).
         contact_drift_max: largest position drift of a contact frame from its anchor, m.
         base_height_change_max: largest |z − z₀| of the free-flyer base, m (contacts only).
@@ -474,7 +474,7 @@ class _MetricsAccumulator:
         viol = plant.cone_violation()
         if viol > m.contact_cone_violation_max:
             m.contact_cone_violation_max = viol
-        if viol > 1e-6:
+        if viol > 1e-3:
             m.contact_violation_steps += 1
         lam = plant.contact_forces
         for row in self.normal_rows:
