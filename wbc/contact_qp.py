@@ -7,9 +7,11 @@ the dynamics and contact equalities (C1)–(C2) of :mod:`wbc.contact_terms`. Whe
 Jacobian J_c has full row rank (checked: else ``RedundantContactsError``) those equalities have
 exactly one solution (q̈, λ) for every Γ — λ(Γ) = λ₀ − K Γ (C3) and q̈(Γ) (C4) — so both are
 eliminated exactly and the QP is solved in Γ alone (k variables; the answer is that of the dense
-(q̈, Γ, λ) problem)::
+(q̈, Γ, λ) problem). With Γ* the contact ideal torques (C11, :mod:`wbc.contact_mappings`)::
 
-    minimise    ‖X_c (Γ − Γ_h) − F_d‖²_{Λ_t⁻¹}  +  ε (Γ − Γ_h − Γ₀)ᵀ H₂ (Γ − Γ_h − Γ₀)      (Q1)
+    minimise    ‖X_c (Γ − Γ_h) − F_d‖²_{Λ_t⁻¹}                                   (task force)
+                + w ‖q̈(Γ) − q̈(Γ*)‖²_A − w ‖X_c (Γ − Γ*)‖²_{Λ_t⁻¹}               (null-space motion)
+                + ε ‖Γ − Γ*‖²_Φ                                                  (internal forces)   (Q1)
     subject to  τ_min ≤ Γ ≤ τ_max                                   (torque limits, a box)
                 C (λ₀ − K Γ) ≥ b                                    (contact cones, C Λ ≥ b)
 
@@ -20,21 +22,41 @@ task inertia. (C, b) = :func:`wbc.contacts.stacked_cone` (unilateral normal forc
 ``min_normal_force``, the inscribed friction pyramid, the CoP rectangle of surface contacts; a grasp
 has none), rows scaled to N by :func:`wbc.contacts.cone_row_scale`.
 
-H₂ = Φ − X_cᵀ (X_c M X_cᵀ)⁻¹ X_c (Φ = M⁻¹ = S A⁻¹ Sᵀ, the free-floating actuated inverse inertia) is
-the Φ-metric projector onto the null space of X_c (positive semi-definite, rank k − m). Both terms
-of (Q1) vanish at the contact ideal torques Γ* of (C11) (:mod:`wbc.contact_mappings`): for every
-ε > 0 Γ* is the unconstrained minimiser. So when Γ* is within the limits and the cones (to 1e-9
-relative) it is returned as it is (``solver_status="skipped"``): then the QP equals the contact
-ideal exactly. Only when something binds is the solver run: the internal-force torques (the null
-space of B, which change λ but not q̈ or the force) are then what the QP uses first to bring λ into
-the cones, at the price of the ε-weighted secondary term only.
+Why these three terms
+---------------------
+All three are energies of the change Γ − Γ* the limits force on the ideal torques, in one unit.
+q̈(Γ) − q̈(Γ*) = A_c⁻¹ Sᵀ (Γ − Γ*), so ‖q̈ − q̈*‖²_A = (Γ − Γ*)ᵀ Φ_c (Γ − Γ*) with Φ_c = S A_c⁻¹ Sᵀ
+= Bᵀ B, the acceleration energy under the contacts (Gauss); its part along the task is the force
+error ‖X_c (Γ − Γ*)‖²_{Λ_t⁻¹} = ‖P (Γ − Γ*)‖², P = U_Cᵀ B. The second line is the rest, the
+acceleration of everything else (null-space motion), weighted by w = ``motion_weight`` (default
+0.1: a unit of task-acceleration error costs ten of null-space acceleration). And because
+J_c q̈ = 0, Φ = Φ_c + Kᵀ Λ_c⁻¹ K: the free-floating metric is that acceleration energy plus the
+energy of the change of the contact forces λ. The torques Φ_c does not see (the null space of B,
+internal-force torques: they move λ, not the robot) are therefore fixed by the ε-term alone
+(ε = ``secondary_weight`` · trace(D_c Λ_t D_cᵀ), default 1e-8): they are the QP's first resort to
+bring λ into the cones, nearly free, and among them the QP takes the least change of λ.
 
-Matrices: with C = U_C R_C (thin QR, :mod:`wbc.contact_terms`) ‖X_c Γ' − F‖_{Λ_t⁻¹} = ‖P Γ' − R_C F‖,
-P = U_Cᵀ B (m × k); H₂ = Φ − V Vᵀ with V = L_M⁻ᵀ E (E an orthonormal basis of the range of D_c, from
-a QR of D_c, or its leading singular vectors when D_c is rank deficient); ε = ``secondary_weight``
-· trace(D_c Λ_t D_cᵀ) (the primary's scale in y = L_M⁻¹ Γ, whose eigenvalues are in [0, 1]), as in
-:mod:`wbc.qp`. In ½ Γᵀ H Γ + gᵀ Γ form: H = Pᵀ P + ε H₂ (positive definite),
-g = −Pᵀ (R_C F_d + P Γ_h) − ε H₂ (Γ_h + Γ₀).
+Why not the force alone (a lexicographic primary): when torque limits bind, the force-optimal set
+is reached by accelerating the whole body — on the standing humanoid with μ = 0.05 asked for
+250 N sideways the force-only optimum is 225 N with max |q̈| ≈ 6.7e4 rad/s² and one foot loaded
+with 4910 N (the ideal torques for 225 N accelerate it at 3.5e3): in closed loop that throws the
+robot around. With w = 0.1 the QP gives 199 N at max |q̈| 2.9e3 (the ideal for 199 N: 3.1e3),
+feet 515 / 256 N. w is the trade-off, stated: smaller w buys force with motion (w = 1e-3: 220 N
+at 3.4e4 rad/s²), larger w approaches Gauss's principle (w = 1: min ‖q̈ − q̈*‖_A, 198 N). When
+only cones bind and the internal forces can fix them, the force and the motion are kept (to
+~ε: 7e-7 N of a 150 N push on μ = 0.05).
+
+Every term vanishes at Γ*, so for all w, ε > 0 Γ* is the unconstrained minimiser: when Γ* is
+within the limits and the cones (to 1e-9 relative) it is returned as it is
+(``solver_status="skipped"``): then the QP equals the contact ideal exactly.
+
+Matrices: with C = U_C R_C (QR, :mod:`wbc.contact_terms`) ‖X_c Γ' − F‖_{Λ_t⁻¹} = ‖P Γ' − R_C F‖;
+in ½ Γᵀ H Γ + gᵀ Γ form H = Pᵀ P + W, W = w (Φ_c − Pᵀ P) + ε Φ (positive definite),
+g = −Pᵀ (R_C F_d + P Γ_h) − W Γ*. ε is relative to the primary's scale in y = L_M⁻¹ Γ (whose
+eigenvalues are in [0, 1]), as in :mod:`wbc.qp`; w needs no scale (same unit as the primary).
+H has eigenvalues ~ε of its largest along the internal-force torques only (before: along the
+whole null space of X_c, k − m directions), which makes the answer unique to ~1e-8 relative
+whatever the solver (ProxSuite + polish, the active set, DAQP, quadprog; docs/contacts.md).
 
 Solver
 ------
@@ -86,7 +108,7 @@ from .task import Task
 from .terms import DEFAULT_RCOND
 
 DEFAULT_SECONDARY_WEIGHT = 1e-8
-"""ε of the null-space secondary term, relative to the primary's scale (as :mod:`wbc.qp`)."""
+"""ε of the internal-force term ε ‖Γ − Γ*‖²_Φ, relative to the primary's scale (as :mod:`wbc.qp`)."""
 
 DEFAULT_MOTION_WEIGHT = 0.1
 """w: weight of the acceleration energy the torques cause outside the task (the null-space motion),
@@ -231,7 +253,10 @@ class ContactQPController:
         torque_limits: None (the robot's limits, read at each step), a k-vector of symmetric
             limits or a ``(lower, upper)`` pair (N or N·m; ``lower ≤ 0 ≤ upper``; inf allowed).
         hold: add the holding torques Γ_h; the force asked for is then the force beyond holding.
-        secondary_weight: ε relative to the primary's scale (> 0; default 1e-8).
+        secondary_weight: ε of the internal-force term, relative to the primary's scale (> 0;
+            default 1e-8; module doc).
+        motion_weight: w, weight of the null-space acceleration energy relative to the task-force
+            error (> 0; default 0.1; module doc).
         damping: damping of the ideal torques (warm start/fallback) when X_c is rank deficient.
         rcond: rank threshold of X_c.
         polish: refine ProxSuite's answer on its active set (default True).

@@ -30,7 +30,7 @@ Without contacts A_c⁻¹ = A⁻¹ and X_c = X of the paper.
 
 Computation (no explicit inverse)
 ---------------------------------
-With A = L Lᵀ, Ŝ = L⁻¹ Sᵀ, Ĵ = L⁻¹ Jᵀ, ĥ = L⁻¹ h and the full QR L⁻¹ J_cᵀ = [Q₁ Q_⊥] [R₁; 0]
+With A = L Lᵀ, Ŝ = L⁻¹ Sᵀ, Ĵ = L⁻¹ Jᵀ, ĥ = L⁻¹ h and the QR L⁻¹ J_cᵀ = [Q₁ Q_⊥] [R₁; 0]
 (R₁ n_c × n_c upper triangular, Q_⊥ an orthonormal basis of the complement of the range)::
 
     A_c⁻¹ = L⁻ᵀ Q_⊥ Q_⊥ᵀ L⁻¹,   B = Q_⊥ᵀ Ŝ,   C = Q_⊥ᵀ Ĵ,   r = Q_⊥ᵀ ĥ               (C7)
@@ -43,13 +43,24 @@ In the mass-normalised torque coordinates y = L_M⁻¹ Γ of :mod:`wbc.terms` (M
 free-floating actuated inertia, ‖y‖² = Γᵀ Φ Γ): B̃ = B L_M and D_c = B̃ᵀ C (k × m), so that
 X_c = Λ_t D_cᵀ L_M⁻¹ and the task acceleration of Γ is D_cᵀ y. Without contacts D_c = D.
 
+What a control step evaluates (the matrices above are what it means; B, C, Q_⊥ and A_c⁻¹ are
+built only when asked for): only the thin Q₁ (n_c columns), the projector P_⊥ = I − Q₁ Q₁ᵀ = Q_⊥Q_⊥ᵀ
+applied to Ĵ and ĥ (Ĵ_⊥ = Q_⊥ C, ĥ_⊥ = Q_⊥ r: QR of Ĵ_⊥ gives R_C, Cᵀ C = Ĵ_⊥ᵀ Ĵ_⊥), Ĵ from
+``TaskTerms`` (its Cholesky factor L and L⁻¹Jᵀ reused), and — with the passive coordinates first,
+A's factor L = [[L_b, 0], [·, L_M]] — Ŝ = [0; L_M⁻¹] never formed: D_c = the actuated rows of Ĵ_⊥,
+B̃ = Q_⊥,aᵀ, Q₁ᵀ Ŝ = (L_M⁻ᵀ Q₁,a)ᵀ, X_c = R_C⁻¹ P with P = U_Cᵀ B = R_C⁻ᵀ (L_M⁻ᵀ D_c)ᵀ, and
+Φ_c = Φ − (Q₁ᵀŜ)ᵀ(Q₁ᵀŜ). Other robots (passive joints not first) form Ŝ and use the same formulas.
+
 Holding torques
 ---------------
 The torques that cancel the acceleration the constrained dynamics gets from h (gravity, Coriolis):
 A_c⁻¹ (Sᵀ Γ − h) = 0 ⇔ N_cᵀ (Sᵀ Γ − h) = 0 ⇔ B Γ = r (C7; L⁻ᵀ is invertible and Q_⊥ has
 orthonormal columns). Among the solutions (they differ by internal-force torques, the null space of
 B: they change λ but not q̈) Γ_h has the least Γᵀ Φ Γ: y_h = B̃⁺ r, Γ_h = L_M y_h (minimum-norm
-least squares). When B̃ lacks full row rank (one point contact: the contacts and the actuators
+least squares). With the passive coordinates first B̃ = Q_⊥,aᵀ, so B̃ B̃ᵀ = I − Q_⊥,bᵀ Q_⊥,b and
+(Woodbury) y_h = ĥ_⊥,a − Q₁,a Q₁,bᵀ G_b⁻¹ ĥ_⊥,b with G_b = Q₁,b Q₁,bᵀ (6 × 6 for a free flyer);
+else, or when G_b is ill-conditioned (cond(B̃) > 1e4), a QR of B̃ᵀ.
+When B̃ lacks full row rank (one point contact: the contacts and the actuators
 cannot hold the robot) Γ_h is the least-squares solution and ``holding_residual`` =
 ‖B Γ_h − r‖ = ‖q̈‖_A (the A-metric norm of the acceleration left, √(q̈ᵀ A q̈), √kg·m/s²; at v = 0)
 is > 0.
