@@ -404,18 +404,26 @@ class ContactTerms:
             return np.zeros((m, m)), np.zeros(m)
         qr, _, _, info = dgeqrf(c)
         r = _upper(qr, m)
-        j_hat = self.terms._c_full
-        top = float(np.sqrt(np.einsum("ij,ij->", j_hat, j_hat)))
+        j_hat = self.terms._c_full.ravel(order="K")
+        top = float(np.sqrt(j_hat @ j_hat))
         s = _singular_values(r) / (top if top > 0 else 1.0)
         return r, s
 
     def _check_task(self) -> None:
+        if self._task_ok:
+            return
         s = self._task_qr[1]
-        if s.min(initial=np.inf) < DEFAULT_RCOND or not s.size:
+        if not s.size or s[-1] < DEFAULT_RCOND:
             m = self.task.dim
             rank = int((s >= DEFAULT_RCOND).sum())
             cond = float(s.max() / s.min()) if s.size == m and s.min() > 0 else float("inf")
             raise TaskBlockedError(min(rank, m - 1), m, cond)
+
+    @cached_property
+    def _task_ok(self) -> bool:
+        """Λ_t exists: the singular values of ``_task_qr`` (descending) are all ≥ DEFAULT_RCOND."""
+        s = self._task_qr[1]
+        return bool(s.size) and bool(s[-1] >= DEFAULT_RCOND)
 
     @cached_property
     def task_inertia(self) -> np.ndarray:
@@ -526,7 +534,7 @@ class ContactTerms:
         s = self.normalised_singular_values
         lg, rc = self._gram
         m = self.task.dim
-        if lg is None or rc < rcond or s.size < m or s.min() < rcond:
+        if lg is None or rc < rcond or s.size < m or s[-1] < rcond:
             rank = int((s >= rcond).sum())
             cond = float(s.max() / s.min()) if s.size == m and s.min() > 0 else float("inf")
             raise RankDeficientError(min(rank, m - 1), m, cond, what="X_c = Λ_t J A_c⁻¹ Sᵀ")
