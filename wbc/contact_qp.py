@@ -411,7 +411,9 @@ class ContactQPController:
         force, bad_f = _vector(force, m, "force")
         tau0, bad_t = (None, []) if tau0 is None else _vector(tau0, k, "tau0")
         if terms is not None and (not isinstance(terms, ContactTerms) or terms.robot is not robot
-                                  or terms.task != task or terms.contacts != self.contacts):
+                                  or (terms.task is not task and terms.task != task)
+                                  or (terms.contacts is not self.contacts
+                                      and terms.contacts != self.contacts)):
             raise InvalidInputError("terms were computed for another robot, task or contacts")
         lower, upper = self.torque_lower, self.torque_upper
         nc = self._nc
@@ -447,11 +449,12 @@ class ContactQPController:
         lam = ct.contact_forces(ideal)
         cmat, lower_c = self._cone
         tol = FEASIBILITY_TOL * max(1.0, float(np.abs(lam).max(initial=0.0)))
-        cone_ok = not cmat.shape[0] or float((cmat @ lam - lower_c).min()) >= -tol
+        gap = cmat @ lam - lower_c if cmat.shape[0] else None
+        cone_ok = gap is None or float(gap.min()) >= -tol
         if not damped and cone_ok and (ideal <= upper).all() and (ideal >= lower).all():
             return self._finish(start, ct, ideal, force_in, status=_st.SOLVED, solver_status=SKIPPED,
-                                lam=lam, message="the contact ideal torques satisfy the limits and "
-                                "the cones: they are the QP optimum (solver not run)")
+                                lam=lam, gap=(gap, tol), message="the contact ideal torques satisfy the "
+                                "limits and the cones: they are the QP optimum (solver not run)")
         mats = self._matrices(ct, force, tau0, ideal)
         if self.polish and self.shortcut and not damped:
             # the active-set refinement alone, from the previous step's working set (or the rows
@@ -608,23 +611,25 @@ class ContactQPController:
         return self._finish(start, ct, tau, force, status=_st.SOLVER_ERROR, fallback=True,
                             message=f"{exc}; fallback: the holding torques clipped into the limits")
 
-    def _finish(self, start, ct: ContactTerms, tau, force_desired, *, lam=None, **kw) -> ContactSolution:
+    def _finish(self, start, ct: ContactTerms, tau, force_desired, *, lam=None, gap=None,
+                **kw) -> ContactSolution:
         lam = ct.contact_forces(tau) if lam is None else lam
         lower, upper = self.torque_lower, self.torque_upper
         applied = tau - ct._holding[0] if self.hold else tau
         force = ct.produced_force(applied)
         cmat, lower_c = self._cone
         if cmat.shape[0]:
-            gap = cmat @ lam - lower_c
+            if gap is None:  # (gap, tol) of these λ when the caller has them
+                gap = (cmat @ lam - lower_c, FEASIBILITY_TOL * max(1.0, float(np.abs(lam).max(initial=0.0))))
+            gap, tol = gap
             margin = float(gap.min())
-            tol = FEASIBILITY_TOL * max(1.0, float(np.abs(lam).max(initial=0.0)))
-            active_cones = np.flatnonzero(gap <= tol)
+            active_cones = (gap <= tol).nonzero()[0]
         else:
             margin, active_cones = float("inf"), np.zeros(0, dtype=int)
         hits = self._limit_hits
         if hits is None or hits[0] is not lower or hits[1] is not upper:
             hits = self._limit_hits = (lower, upper, *_limit_thresholds(lower, upper))
-        active = np.flatnonzero((tau <= hits[2]) | (tau >= hits[3]))
+        active = ((tau <= hits[2]) | (tau >= hits[3])).nonzero()[0]
         residual = float(ct.holding_residual)
         if self.hold and residual > HOLD_FLAG * max(ct.unheld_acceleration_norm, 1e-300):
             note = (f"the contacts and actuators cannot hold the robot still (holding_residual "
