@@ -8,6 +8,7 @@ import pytest
 
 import wbc
 from wbc.catalog import ROBOTS, robot_spec
+from wbc.exceptions import ModelWarning
 from wbc.random_robots import random_robot
 
 
@@ -112,3 +113,37 @@ def test_task_axes():
             wbc.Task("ee", bad)
     with pytest.raises(wbc.InvalidInputError):
         wbc.Task("")
+
+
+_PLANAR_URDF = """<robot name="planar_arm">
+  <link name="base"/>
+  <link name="l1"><inertial><mass value="1"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l2"><inertial><origin xyz="0.5 0 0"/><mass value="1"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="slide" type="planar"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit effort="50" velocity="1" lower="-1" upper="1"/></joint>
+  <joint name="elbow" type="continuous"><parent link="l1"/><child link="l2"/><axis xyz="0 0 1"/>
+    ELBOW_LIMIT</joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("elbow_limit", ["", '<limit effort="7" velocity="1"/>'])
+def test_unlimited_warning_names_joints_with_several_dofs(tmp_path, elbow_limit):
+    # a planar joint has 3 actuated coordinates: the warning maps coordinates to joint names
+    # (it used to index the joint names by coordinate and raise IndexError)
+    path = tmp_path / "planar_arm.urdf"
+    path.write_text(_PLANAR_URDF.replace("ELBOW_LIMIT", elbow_limit))
+    robot = wbc.Robot.from_urdf(path)
+    assert robot.actuated_joints == ("slide", "elbow") and robot.num_actuated == 4
+    upper = np.asarray(robot.model.effortLimit, dtype=float)[robot.actuated_dofs]
+    expected = ["slide"] if np.isinf(upper[:3]).any() else []
+    if not elbow_limit:
+        expected.append("elbow")
+    else:
+        assert upper[3] == 7.0
+    with pytest.warns(ModelWarning) as record:
+        robot.torque_upper  # noqa: B018  (the warning is issued on first use of the limits)
+    message = str(record[0].message)
+    assert f"actuated joint(s) {expected}" in message

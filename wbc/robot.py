@@ -140,7 +140,9 @@ class Robot:
         robot.urdf_path = path
         robot.name = path.stem
         if torque_limits is None:
-            unlimited = [robot.actuated_joints[i] for i in robot._unlimited_actuators()]
+            # the indices are of actuated coordinates (a planar or spherical joint has several)
+            owner = robot._actuated_dof_joints()
+            unlimited = [owner[i] for i in robot._unlimited_actuators()]
             if unlimited:
                 # issued where the limits are first used (a controller, the QP), unless limits
                 # are set first: the mappings need none
@@ -312,6 +314,13 @@ class Robot:
 
     def _check_limits(self, lower: np.ndarray, upper: np.ndarray) -> None:
         parse_torque_limits((lower, upper), self.num_actuated)
+
+    def _actuated_dof_joints(self) -> list[str]:
+        """Name of the joint of each actuated coordinate (k entries; a joint with several degrees
+        of freedom, planar or spherical, is named once per coordinate)."""
+        model = self.model
+        return [name for name in self.actuated_joints
+                for _ in range(model.nvs[model.getJointId(name)])]
 
     def _unlimited_actuators(self) -> list[int]:
         """Indices of the actuated coordinates whose lower or upper torque limit is infinite."""
