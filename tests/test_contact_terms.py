@@ -351,3 +351,16 @@ def test_holding_woodbury_equals_the_qr_of_b(monkeypatch):
     slow = type(fast)(fast.terms, fast.contacts)
     assert rel(slow.holding_torques, fast.holding_torques) < 1e-11
     assert slow.holding_residual < 1e-9 and fast.holding_residual < 1e-9
+
+
+def test_constrained_inverse_inertia_times_equals_the_matrix():
+    robot = load_humanoid()
+    q = crouched(robot)
+    ct = compute_contact_terms(robot, q, wbc.Task("right_palm"), FEET)
+    x = np.random.default_rng(3).normal(size=(robot.nv, 2))
+    assert rel(ct.constrained_inverse_inertia_times(x), ct.constrained_inverse_inertia @ x) < 1e-12
+    acinv = ct.constrained_inverse_inertia
+    assert rel(ct.constrained_inverse_inertia_times(x[:, 0]), acinv @ x[:, 0]) < 1e-12
+    # the held soles do not move: J_c A_c⁻¹ = 0
+    moved = ct.contact_jacobian @ ct.constrained_inverse_inertia_times(x)
+    assert np.abs(moved).max() < 1e-12 * np.abs(x).max()

@@ -361,6 +361,14 @@ class ContactTerms:
         out = half @ half.T
         return 0.5 * (out + out.T)
 
+    def constrained_inverse_inertia_times(self, x) -> np.ndarray:
+        """A_c⁻¹ x = L⁻ᵀ P_⊥ L⁻¹ x (nv, or nv × n) without forming the nv × nv A_c⁻¹: two
+        triangular solves and the projector P_⊥ = I − Q₁ Q₁ᵀ."""
+        x = np.asarray(x, dtype=float)
+        chol = self.terms.cholesky
+        return linalg.tri_solve(chol, self._perp(linalg.tri_solve(chol, x, lower=True)), lower=True,
+                                trans=True)
+
     # ---------------------------------------------------------------- task (C6, C10)
     @cached_property
     def constrained_actuation(self) -> np.ndarray:
