@@ -98,3 +98,29 @@ def test_posture_spring_brings_a_joint_back(standing):
         cmd = ctrl.command(TaskTerms(robot, q, task, v), v, np.zeros(task.dim))
         q, v = plant.step(q, v, robot.full_torque(cmd.tau_applied))
     assert abs(q[j] - q0[j]) < 0.02  # 10 % of the offset after 1.5 s (time constant 0.2 s)
+
+
+def test_posture_torques_are_the_best_contact_consistent_posture_acceleration(standing):
+    """Γ₀ minimises ‖q̈(Γ) − q̈_d‖_A over Γ (q̈(Γ) = A_c⁻¹ Sᵀ Γ): no perturbation does better."""
+    import pinocchio as pin
+
+    sc, robot, task, q0, _ = standing
+    ctrl = make_contact_controllers(["ideal"], robot, task, sc.contacts, null_damping=10.0,
+                                    null_stiffness=25.0, posture=q0)["ideal"]
+    rng = np.random.default_rng(3)
+    q = pin.integrate(robot.model, q0, rng.normal(scale=0.05, size=robot.nv))
+    v = rng.normal(size=robot.nv)
+    terms = TaskTerms(robot, q, task, v)
+    tau0 = ctrl.tau0(terms, v)
+    ct = ctrl.shared(terms)
+    qdd_d = -10.0 * v - 25.0 * pin.difference(robot.model, q0, q)
+    A = terms.mass_matrix
+
+    def cost(tau):
+        e = ct.constrained_inverse_inertia_times(robot.full_torque(tau)) - qdd_d
+        return float(e @ A @ e)
+
+    best = cost(tau0)
+    assert best < cost(np.zeros(robot.num_actuated))
+    for _ in range(20):
+        assert best <= cost(tau0 + rng.normal(scale=1.0, size=robot.num_actuated)) + 1e-9 * best

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from . import linalg
 from .contacts import Contact, as_contacts, cone_row_scale, stacked_cone
 from .controllers import Command, Controller
 from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
@@ -38,8 +39,8 @@ from .terms import TaskTerms
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the contact-consistent ideal mapping at rank-deficient states."""
 
-POSTURE_RCOND = 1e-10
-"""Eigenvalues of Φ_c below this fraction of the largest count as zero (internal-force torques)."""
+POSTURE_RIDGE = 1e-10
+"""Ridge added to Φ_c (relative to its mean eigenvalue) in the posture torques' solve."""
 
 CONTACT_CONTROLLERS = ("ideal", "qp")
 """Controllers defined for a robot with contacts."""
@@ -112,13 +113,17 @@ class ContactController(Controller):
             qdd = qdd - self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)
         ct = self.shared(terms)
         a = self.robot.actuated_dofs
-        acinv = ct.constrained_inverse_inertia
-        rhs = (acinv @ (terms.mass_matrix @ qdd))[a]
-        phi_c = acinv[np.ix_(a, a)]
-        # Φ_c is singular on the internal-force torques: the least-norm solution
-        w, u = np.linalg.eigh(phi_c)
-        keep = w > POSTURE_RCOND * max(float(w[-1]), 1e-300)
-        return u[:, keep] @ ((u[:, keep].T @ rhs) / w[keep])
+        rhs = ct.constrained_inverse_inertia_times(terms.mass_matrix @ qdd)[a]  # S A_c⁻¹ A q̈_d
+        phi_c = ct.constrained_actuated_inverse_inertia
+        # Φ_c is singular on the internal-force torques (they move nothing) and rhs is in its
+        # range: a tiny ridge gives the least-norm solution (to 3e-6 relative on the standing
+        # humanoid) with one Cholesky instead of an eigensolver
+        ridge = POSTURE_RIDGE * float(np.trace(phi_c)) / phi_c.shape[0]
+        try:
+            factor = linalg.cholesky_lower(phi_c + ridge * np.eye(phi_c.shape[0]))
+        except linalg.NotPositiveDefinite:  # pragma: no cover - PSD plus a ridge is PD
+            return None
+        return linalg.cho_solve(factor, rhs)
 
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> ContactCommand:
         ct = self.shared(terms)
