@@ -196,3 +196,35 @@ def test_qp_shortcut_torques_agree_with_solve():
     assert qp.shortcut_torques(t, bad) is None  # invalid input: solve's fallback decides
     cmd = make_controller("qp", robot, task).command(t, np.zeros(robot.nv), 1e-3 * np.ones(3))
     assert cmd.solver_status == "skipped" and cmd.status == "solved" and not cmd.fallback
+
+
+@pytest.mark.parametrize("name", ["ideal", "qp"])
+def test_fused_command_equals_the_general_path(name):
+    """IdealController / QPControllerAdapter.command (the per-step fast path: fewer Python calls)
+    give the Command of the general path (Controller.command: _torques, saturation, the produced
+    force by terms.produced_force) bit for bit, inside and at the limits, with and without null
+    damping, at the state's own velocity and at another one."""
+    from wbc.controllers import Controller
+
+    robot, _ = random_robot(11, root="free_flyer", n_joints=8, torque_limit=3.0)
+    task = wbc.Task(robot.frame_names[-1], "linear")
+    rng = np.random.default_rng(12)
+    fields = ("tau", "tau_applied", "force", "limits_hit")
+    kinds = set()
+    for damping in (0.0, 3.0):
+        fast, general = (make_controller(name, robot, task, damping) for _ in range(2))
+        for scale in np.geomspace(1e-3, 1e2, 12):
+            q = robot.random_configuration(rng, position_range=0.5)
+            v = rng.normal(size=robot.nv)
+            force = scale * rng.normal(size=3)
+            for vel in (v, v.copy()):  # the terms' own v (shared M v_a), and an equal copy
+                a = fast.command(compute_terms(robot, q, task, v), vel, force)
+                robot._terms_cache = None  # fresh terms: nothing cached by the first path
+                b = Controller.command(general, compute_terms(robot, q, task, v), vel, force)
+                robot._terms_cache = None
+                for f in fields:
+                    assert np.array_equal(getattr(a, f), getattr(b, f)), f
+                assert (a.status, a.iterations, a.fallback, a.damped, a.solver_status) == \
+                    (b.status, b.iterations, b.fallback, b.damped, b.solver_status)
+                kinds.add(a.limits_hit.size > 0)
+    assert kinds == {True, False}

@@ -10,18 +10,22 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from math import isfinite
 
 import numpy as np
+from scipy.linalg.lapack import dpotrs as _potrs
 
 from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
-from .mappings import generalized_transpose_torques, ideal_from_terms
+from .linalg import count_nonzero
+from .mappings import _ideal_exact, generalized_transpose_torques, ideal_from_terms
 from .robot import Robot
 from .task import Task
-from .terms import TaskTerms
+from .terms import DEFAULT_RCOND, TaskTerms
 
 _clock = time.perf_counter
-_count = np.count_nonzero
+_count = count_nonzero  # the C function (np.count_nonzero's wrapper costs ~0.5 µs)
 _NO_HIT = np.zeros(0, dtype=np.intp)
+_F64 = np.dtype(np.float64)
 
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the ideal mapping where X is rank deficient (singular configuration)."""
@@ -94,7 +98,11 @@ class Controller:
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
         start = _clock()
         tau, extra = self._torques(terms, v, force_desired)
-        elapsed = _clock() - start
+        return self._command_from(terms, tau, _clock() - start, extra)
+
+    def _command_from(self, terms: TaskTerms, tau: np.ndarray, elapsed: float, extra: dict
+                      ) -> Command:
+        """Saturation, the force of the applied torques, the :class:`Command`."""
         over = tau >= self._upper_hit
         over |= tau <= self._lower_hit
         if _count(over):
@@ -105,6 +113,64 @@ class Controller:
             applied = tau.copy()
         force = terms.produced_force(applied)
         return Command(self.name, tau, applied, force, hit, solve_time=elapsed, **extra)
+
+    def _fast_inputs(self, terms: TaskTerms, v, force) -> tuple | None:
+        """(L_G, Γ₀) for the per-step fast path of :meth:`command` (the same torques, fewer Python
+        calls): terms of this robot and task read off one Cholesky factor, X of full rank, a
+        finite float64 force of the task's size; None otherwise (the general path decides)."""
+        if not terms._fast or terms.robot is not self.robot or terms.task is not self.task:
+            return None
+        cache = terms.__dict__
+        gram = cache.get("_gram")
+        if gram is None:
+            terms._core()
+            gram = cache["_gram"]
+        lg = gram[0]
+        if lg is None or gram[1] < DEFAULT_RCOND or type(force) is not np.ndarray \
+                or force.dtype != _F64 or force.shape != (lg.shape[0],) \
+                or not isfinite(force.dot(force)):
+            return None
+        nd = self.null_damping
+        if nd == 0.0:
+            return lg, None
+        own = terms.v is v
+        mva = cache.get("actuated_momentum") if own else None
+        if mva is None:  # terms.inertia_times(v_a), inlined (M v_a through L_M)
+            if v is None:  # (zero without a velocity; else the general path decides)
+                return (lg, -nd * terms.actuated_momentum) if own else None
+            robot = self.robot
+            m = cache.get("actuated_inertia")
+            if m is not None:
+                mva = m @ v[robot._index_a]
+            else:
+                nb = robot._nb
+                lm = cache["cholesky"][nb:, nb:]
+                mva = lm @ (lm.T @ v[robot._index_a])
+            if own:  # the state's own velocity: shared by the controllers at this state
+                cache["actuated_momentum"] = mva
+        return lg, -nd * mva
+
+    def _finish(self, terms: TaskTerms, tau: np.ndarray, elapsed: float, status: str,
+                solver_status: str, saturation: bool = True) -> Command:
+        """The end of :meth:`command` for the fast paths: saturation, the produced force (as
+        ``terms.produced_force``), the :class:`Command`."""
+        if saturation:
+            over = tau >= self._upper_hit
+            over |= tau <= self._lower_hit
+            saturation = _count(over)
+        if saturation:
+            hit = over.nonzero()[0]
+            applied = np.minimum(np.maximum(tau, self.lower), self.upper)
+        else:
+            hit = _NO_HIT.copy()
+            applied = tau.copy()
+        factor = terms.__dict__.get("_lambda_inv_factor")  # set by the fused terms
+        if factor is not None:  # terms.produced_force(applied), inlined
+            force, _ = _potrs(factor, terms._ya.T.dot(applied), 1)
+        else:
+            force = terms.produced_force(applied)
+        return Command(self.name, tau, applied, force, hit, status, 0, elapsed, False, False,
+                       solver_status)
 
     def _torques(self, terms: TaskTerms, v: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, dict]:
         raise NotImplementedError
@@ -147,6 +213,15 @@ class IdealController(Controller):
 
     name = "ideal"
 
+    def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
+        start = _clock()
+        fast = self._fast_inputs(terms, v, force_desired)
+        if fast is not None:
+            tau = _ideal_exact(terms, fast[0], force_desired, fast[1])  # as ideal_from_terms
+            if isfinite(tau.dot(tau)):
+                return self._finish(terms, tau, _clock() - start, "ok", "")
+        return Controller.command(self, terms, v, force_desired)
+
     def _torques(self, terms, v, force):
         if terms.robot is not self.robot or (terms.task is not self.task and terms.task != self.task):
             raise InvalidInputError("terms were computed for another robot or task")
@@ -168,6 +243,27 @@ class QPControllerAdapter(Controller):
         from .qp import QPController
 
         self.qp = QPController(robot, task, torque_limits=(self.lower, self.upper), **settings)
+        self._checked_limits = None  # the QP's limit data whose thresholds were compared
+
+    def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
+        start = _clock()
+        qp = self.qp
+        if terms._fast and terms.robot is self.robot and terms.task is self.task:
+            tau0 = self.tau0(terms, v)
+            tau = qp.shortcut_torques(terms, force_desired, tau0)
+            if tau is not None:  # strictly within the QP's limits: what solve() returns here
+                elapsed = _clock() - start
+                lim = qp._lim
+                if lim is not self._checked_limits:  # the same thresholds as the saturation's?
+                    self._checked_limits = lim
+                    self._same_thresholds = bool(
+                        np.array_equal(lim.hi_at, self._upper_hit)
+                        and np.array_equal(lim.lo_at, self._lower_hit))
+                return self._finish(terms, tau, elapsed, "solved", "skipped",
+                                    not self._same_thresholds)
+            tau, extra = self._solve(terms, v, force_desired, tau0)  # the same Γ₀
+            return self._command_from(terms, tau, _clock() - start, extra)
+        return Controller.command(self, terms, v, force_desired)
 
     def _torques(self, terms, v, force):
         tau0 = self.tau0(terms, v)
@@ -175,6 +271,9 @@ class QPControllerAdapter(Controller):
         if tau is not None:  # what solve() returns here, without building its Solution
             return tau, {"status": "solved", "iterations": 0, "fallback": False, "damped": False,
                          "solver_status": "skipped"}
+        return self._solve(terms, v, force, tau0)
+
+    def _solve(self, terms, v, force, tau0):
         sol = self.qp.solve(terms.q, v, force, tau0, terms=terms)
         extra = {"status": str(sol.status), "iterations": int(sol.iterations),
                  "fallback": bool(sol.fallback), "damped": bool(getattr(sol, "damped", False)),

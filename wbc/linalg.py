@@ -10,6 +10,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
+try:  # the C function behind np.count_nonzero (whose Python wrapper costs ~0.5 µs a call)
+    from numpy._core.multiarray import count_nonzero  # noqa: F401
+except ImportError:  # pragma: no cover - NumPy 1
+    from numpy import count_nonzero  # noqa: F401
+
 _potrf = lapack.dpotrf
 _potrs = lapack.dpotrs
 _trtrs = lapack.dtrtrs

@@ -158,7 +158,7 @@ def ideal_from_terms(t: TaskTerms, force, tau0=None, damping: float = 0.0,
         tau = _ideal_exact(t, lg, force, tau0)
     else:
         tau = _ideal(t, force, tau0, damping)
-    if not isfinite(float(tau @ tau)) and not np.isfinite(tau).all():
+    if not isfinite(float(tau.dot(tau))) and not np.isfinite(tau).all():
         # the inputs are finite but an intermediate overflowed: the mapping is linear in
         # (F, Γ₀), so solve at unit scale and scale back
         with np.errstate(over="ignore", invalid="ignore"):
@@ -176,7 +176,7 @@ def _finite(value, size: int, what: str) -> np.ndarray:
     """``as_vector`` with a fast path for a finite float64 vector of the right shape (not copied:
     the mappings do not modify their inputs)."""
     if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (size,) \
-            and isfinite(value @ value):  # finite only when every entry is (else: the full check)
+            and isfinite(value.dot(value)):  # finite only when every entry is (else: the full check)
         return value
     return as_vector(value, size, what)
 
@@ -188,11 +188,12 @@ def _ideal_exact(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarr
     The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and Dᵀ L_M⁻¹ = Y_aᵀ, so
     L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
     """
-    xdd = t.inverse_task_inertia @ force  # desired task acceleration Λ⁻¹ F
+    # (ndarray.dot: the same products as @, bit for bit, without the matmul dispatch)
+    xdd = t.inverse_task_inertia.dot(force)  # desired task acceleration Λ⁻¹ F
     if tau0 is not None:
-        xdd -= t._ya.T @ tau0
-    w, _ = _potrs(lg, xdd, lower=1)
-    tau = t._jhat_t @ w
+        xdd -= t._ya.T.dot(tau0)
+    w, _ = _potrs(lg, xdd, 1)  # lower=1 (positional: keywords cost ~0.2 µs a call)
+    tau = t._jhat_t.dot(w)
     if tau0 is not None:
         tau += tau0
     return tau

@@ -130,11 +130,14 @@ from scipy.linalg.lapack import dgeqrf, dgesdd, dgesv, dorgqr, dposv, dpotrf, dp
 
 from . import solution as _st
 from .exceptions import InvalidInputError, SolverError
+from .linalg import count_nonzero as _count_nonzero
 from .mappings import _ideal_exact
 from .robot import Robot, parse_torque_limits
 from .solution import Solution
 from .task import Task
 from .terms import DEFAULT_RCOND, TaskTerms, compute_terms
+
+_F64 = np.dtype(np.float64)
 
 DEFAULT_SECONDARY_WEIGHT = 1e-8
 """ε of the null-space secondary term, relative to the primary's scale (see the module doc)."""
@@ -415,7 +418,7 @@ class QPController:
 
         ideal = pb.ideal(force, tau0, self.damping)
         lim = self._limit_data(lower, upper)
-        if pb.overflow is None and tau0 is not None and not tau0 @ tau0 <= lim.absurd2:
+        if pb.overflow is None and tau0 is not None and not tau0.dot(tau0) <= lim.absurd2:
             big = float(np.abs(tau0).max(initial=0.0))
             if big > lim.absurd:
                 top = float(np.abs(ideal).max(initial=0.0)) or 1.0
@@ -425,7 +428,7 @@ class QPController:
         if self.shortcut and not pb.damped:
             near = ideal >= lim.hi_at
             near |= ideal <= lim.lo_at
-            if not np.count_nonzero(near):  # strictly within the limits (the common case)
+            if not _count_nonzero(near):  # strictly within the limits (the common case)
                 inside, active = True, _NONE
             else:
                 out = ideal > upper
@@ -546,19 +549,19 @@ class QPController:
         if lg is None or rc < self.rcond:
             return None
         k, m = self._km
-        if type(force) is not np.ndarray or force.dtype != np.float64 or force.shape != (m,) \
-                or not isfinite(force @ force):
+        if type(force) is not np.ndarray or force.dtype != _F64 or force.shape != (m,) \
+                or not isfinite(force.dot(force)):
             return None
         lim = self._limit_data(self.torque_lower, self.torque_upper)
-        if tau0 is not None and (type(tau0) is not np.ndarray or tau0.dtype != np.float64
-                                 or tau0.shape != (k,) or not tau0 @ tau0 <= lim.absurd2):
+        if tau0 is not None and (type(tau0) is not np.ndarray or tau0.dtype != _F64
+                                 or tau0.shape != (k,) or not tau0.dot(tau0) <= lim.absurd2):
             return None  # (also a non-finite Γ₀: the comparison is False)
         tau = _ideal_exact(terms, lg, force, tau0)
-        if not isfinite(tau @ tau):
+        if not isfinite(tau.dot(tau)):
             return None
         near = tau >= lim.hi_at
         near |= tau <= lim.lo_at
-        if np.count_nonzero(near):  # at or beyond a limit: solve() decides
+        if _count_nonzero(near):  # at or beyond a limit: solve() decides
             return None
         self._side = None
         self._as = None
@@ -812,7 +815,7 @@ class _Problem:
         t = self.t
         if not self.damped:
             tau = _ideal_exact(t, self._lg, force, tau0)
-            if isfinite(tau @ tau) or np.isfinite(tau).all():
+            if isfinite(tau.dot(tau)) or np.isfinite(tau).all():
                 return tau
         else:
             d = t.actuated_task_map
@@ -1641,7 +1644,7 @@ def _vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
             arr = arr.reshape(1)
         if arr.shape != (size,):
             raise InvalidInputError(f"{what} must have shape ({size},), got shape {arr.shape}")
-    if isfinite(arr @ arr):  # finite only when every entry is
+    if isfinite(arr.dot(arr)):  # finite only when every entry is
         return arr, []
     finite = np.isfinite(arr)
     if finite.all():

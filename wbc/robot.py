@@ -85,6 +85,12 @@ class Robot:
         )
         self._index_a = slice(b.size, model.nv) if self._contiguous else a
         self._index_b = slice(0, b.size) if self._contiguous else b
+        self._nb = int(b.size)
+        self._q_shape, self._v_shape = (model.nq,), (model.nv,)
+        self._quaternion_starts = [iq for iq, _ in self._quaternions]
+        # the terms are read off one Cholesky factor of A (passive coordinates first, or none)
+        self._fast_terms = bool(self._contiguous or b.size == 0)
+        self._last_task = None  # (task, frame id, Jacobian rows) of the last task of the terms
 
     # ------------------------------------------------------------------ construction
     @classmethod

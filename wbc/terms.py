@@ -107,52 +107,68 @@ class TaskTerms:
         self.q = q
         self.v = v
         model, data = robot.model, robot.data
-        frame, rows = _task_index(robot, task)
+        hit = robot._last_task  # (task, frame, rows) of the last task asked for
+        if hit is not None and hit[0] is task:
+            frame, rows = hit[1], hit[2]
+        else:
+            frame, rows = _task_index(robot, task)
+            robot._last_task = (task, frame, rows)
         a = pin.crba(model, data, q)
-        if not a.flags.owndata:  # a view of data.M (older bindings): keep our own copy
+        if a.base is not None:  # a view of data.M (older bindings): keep our own copy
             a = a.copy()
         # only the upper triangle of ``a`` is read (Pinocchio's CRBA fills the upper triangle;
         # depending on the version the strictly lower part is mirrored or stale)
         self._a_upper = a
-        J6 = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+        J6 = pin.computeFrameJacobian(model, data, q, frame, _LWA)
         if J6.ndim == 1:  # Pinocchio returns shape (6,) when nv = 1
             J6 = J6.reshape(6, model.nv)
-        self.jacobian: np.ndarray = J6[rows].copy() if type(rows) is slice else J6[rows]
+        # rows of a fresh array the bindings return (a view: nothing else holds J6)
+        self.jacobian: np.ndarray = J6[rows] if type(rows) is slice and J6.base is None \
+            else J6[rows].copy() if type(rows) is slice else J6[rows]
         """J, task rows of the frame Jacobian in LOCAL_WORLD_ALIGNED, m × nv."""
         self.frame_placement: pin.SE3 = pin.updateFramePlacement(model, data, frame)  # a copy
         """World placement of the task frame at q."""
         # a floating base (passive coordinates first) or a fixed base: everything is read off
         # one Cholesky factor of A
-        self._fast = robot._contiguous or robot.passive_dofs.size == 0
+        self._fast = robot._fast_terms
 
     def _core(self) -> None:
         """The terms every controller needs, at once (a floating or fixed base): L, C = L⁻¹Jᵀ,
         Y = A⁻¹Jᵀ = L⁻ᵀC, D = C_a, Λ⁻¹ = CᵀC, G = DᵀD and its factor, Ĵᵀ = L_M D."""
-        cache = self.__dict__
-        L, info = _potrf(self._a_upper.T, lower=1, clean=1)
+        # (LAPACK wrappers called with positional arguments: keywords cost ~0.2 µs a call)
+        L, info = _potrf(self._a_upper.T, 1, 1)  # lower=1, clean=1
         if info != 0:
             raise ModelError(
                 "the joint-space inertia matrix is not positive definite at this configuration: "
                 "some joint moves no mass or inertia (give every moving link positive mass and "
                 "rotational inertia)"
             )
-        c, info = _trtrs(L, self.jacobian.T, lower=1)
-        y, info2 = _trtrs(L, c, lower=1, trans=1)
+        c, info = _trtrs(L, self.jacobian.T, 1)  # lower=1
+        y, info2 = _trtrs(L, c, 1, 1)  # lower=1, trans=1
         if info or info2:  # pragma: no cover - L has a positive diagonal
             raise ModelError("singular Cholesky factor of the joint-space inertia")
-        nb = self.robot.passive_dofs.size
+        nb = self.robot._nb
         d = c[nb:]
         dtd = d.T @ d
+        cache = self.__dict__
+        lam_inv = c.T @ c
         cache.update(cholesky=L, _c_full=c, ainv_jt=y, _ya=y[nb:], actuated_task_map=d, _dtd=dtd,
-                     inverse_task_inertia=c.T @ c, _jhat_t=L[nb:, nb:] @ d)
+                     inverse_task_inertia=lam_inv, _jhat_t=L[nb:, nb:] @ d)
+        # the factor of Λ⁻¹ (the produced force), as ``_lambda_inv_factor``
+        lf, info = _potrf(lam_inv, 1, 1)
+        if info == 0:
+            rc, _ = _trcon(lf, "1", "L")
+            cache["_lambda_inv_factor"] = lf if rc >= DEFAULT_RCOND else None
+        else:
+            cache["_lambda_inv_factor"] = None
         if d.shape[0] < d.shape[1]:
             cache["_gram"] = (None, 0.0)
             return
-        lg, info = _potrf(dtd, lower=1, clean=1)
+        lg, info = _potrf(dtd, 1, 1)
         if info != 0:
             cache["_gram"] = (None, 0.0)
             return
-        rc, _ = _trcon(lg, norm="1", uplo="L")
+        rc, _ = _trcon(lg, "1", "L")
         cache["_gram"] = (lg, float(rc))
 
     @cached_property
@@ -334,10 +350,10 @@ class TaskTerms:
     def _lambda_inv_factor(self) -> np.ndarray | None:
         """Lower Cholesky factor of Λ⁻¹, None when J A⁻¹ Jᵀ is singular or its factor's rcond is
         below DEFAULT_RCOND (Λ does not exist numerically)."""
-        c, info = _potrf(self.inverse_task_inertia, lower=1, clean=1)
+        c, info = _potrf(self.inverse_task_inertia, 1, 1)  # lower=1, clean=1
         if info != 0:
             return None
-        rc, _ = _trcon(c, norm="1", uplo="L")
+        rc, _ = _trcon(c, "1", "L")
         return c if rc >= DEFAULT_RCOND else None
 
     @cached_property
@@ -385,9 +401,9 @@ class TaskTerms:
         the force by the pseudo-inverse, F = (J A⁻¹ Jᵀ)⁺ (A⁻¹Jᵀ)_aᵀ Γ: the least-norm force that
         explains the task acceleration the torques cause."""
         factor = self._lambda_inv_factor
-        xdd = self._ya.T @ tau
+        xdd = self._ya.T.dot(tau)  # (the same product as @, bit for bit, and faster)
         if factor is not None:
-            f, _ = _potrs(factor, xdd, lower=1)
+            f, _ = _potrs(factor, xdd, 1)  # lower=1
             return f
         return np.linalg.pinv(self.inverse_task_inertia, hermitian=True) @ xdd
 
@@ -535,15 +551,27 @@ def compute_terms(
         from .exceptions import InvalidInputError
 
         raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
-    q = _valid_configuration(robot, q)
+    # fast paths for finite float64 vectors (x·x is finite only when every entry is) of unit
+    # quaternions; any doubt goes the full way (which raises with the message)
+    if type(q) is np.ndarray and q.dtype == _F64 and q.shape == robot._q_shape \
+            and isfinite(q.dot(q)):
+        for iq in robot._quaternion_starts:
+            x, y, z, w = q[iq:iq + 4].tolist()
+            if abs(x * x + y * y + z * z + w * w - 1.0) > 2e-6:
+                q = robot.check_configuration(q)  # raises with the message
+                break
+        else:
+            q = q.copy()
+    else:
+        q = robot.check_configuration(q)
     if v is not None:
-        if type(v) is np.ndarray and v.dtype == _F64 and v.shape == (robot.nv,) \
-                and isfinite(v @ v):
+        if type(v) is np.ndarray and v.dtype == _F64 and v.shape == robot._v_shape \
+                and isfinite(v.dot(v)):
             v = v.copy()
         else:
             v = robot.check_velocity(v)
     key = (q.tobytes(), None if v is None else v.tobytes(), task)
-    cached = getattr(robot, "_terms_cache", None)
+    cached = robot.__dict__.get("_terms_cache")
     if cached is not None and cached[0] == key:
         return cached[1]
     terms = TaskTerms(robot, q, task, v)  # an unknown frame raises before any computation
@@ -552,15 +580,4 @@ def compute_terms(
 
 
 _F64 = np.dtype(np.float64)
-
-
-def _valid_configuration(robot: Robot, q) -> np.ndarray:
-    """``robot.check_configuration(q)`` with a fast path for a finite float64 vector of unit
-    quaternions (q·q is finite only when every entry is; any doubt goes the full way)."""
-    if type(q) is np.ndarray and q.dtype == _F64 and q.shape == (robot.nq,) and isfinite(q @ q):
-        for iq, _ in robot._quaternions:
-            x, y, z, w = q[iq:iq + 4].tolist()
-            if abs(x * x + y * y + z * z + w * w - 1.0) > 2e-6:
-                return robot.check_configuration(q)  # raises with the message
-        return q.copy()
-    return robot.check_configuration(q)
+_LWA = pin.LOCAL_WORLD_ALIGNED
