@@ -198,12 +198,12 @@ def test_qp_shortcut_torques_agree_with_solve():
     assert cmd.solver_status == "skipped" and cmd.status == "solved" and not cmd.fallback
 
 
-@pytest.mark.parametrize("name", ["ideal", "qp"])
+@pytest.mark.parametrize("name", ["ideal", "qp", "generalized_transpose"])
 def test_fused_command_equals_the_general_path(name):
-    """IdealController / QPControllerAdapter.command (the per-step fast path: fewer Python calls)
-    give the Command of the general path (Controller.command: _torques, saturation, the produced
-    force by terms.produced_force) bit for bit, inside and at the limits, with and without null
-    damping, at the state's own velocity and at another one."""
+    """The controllers' fused ``command`` (ideal, qp, generalized_transpose: the per-step fast
+    path, fewer Python calls) gives the Command of the general path (Controller.command:
+    _torques, saturation, the produced force by terms.produced_force) bit for bit, inside and at
+    the limits, with and without null damping, at the state's own velocity and at another one."""
     from wbc.controllers import Controller
 
     robot, _ = random_robot(11, root="free_flyer", n_joints=8, torque_limit=3.0)

@@ -197,6 +197,20 @@ class GeneralizedTransposeController(Controller):
             )
         self._zero_force = np.zeros(task.dim)
 
+    def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
+        start = _clock()
+        fast = self._fast_inputs(terms, v, force_desired)
+        if fast is not None:  # as _torques: (J*)ᵀ F, plus (Nᵏ)ᵀ Γ₀ = the ideal torques of F = 0
+            tau = terms._jhat_t @ force_desired
+            if isfinite(tau.dot(tau)):
+                tau0 = fast[1]
+                if tau0 is not None:
+                    null = _ideal_exact(terms, fast[0], self._zero_force, tau0)
+                    tau = tau + null if isfinite(null.dot(null)) else None
+                if tau is not None:
+                    return self._finish(terms, tau, _clock() - start, "ok", "")
+        return Controller.command(self, terms, v, force_desired)
+
     def _torques(self, terms, v, force):
         tau = generalized_transpose_torques(self.robot, terms.q, self.task, force, terms=terms)
         tau0 = self.tau0(terms, v)
