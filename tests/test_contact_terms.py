@@ -11,7 +11,7 @@ from scipy.linalg import null_space
 
 import wbc
 from wbc.catalog import robot_spec
-from wbc.contact_mappings import check_no_contacts_for_generalized_jacobian, contact_ideal_torques
+from wbc.contact_mappings import _ideal, check_no_contacts_for_generalized_jacobian, contact_ideal_torques
 from wbc.contact_terms import RedundantContactsError, TaskBlockedError, compute_contact_terms
 from wbc.contacts import Contact
 from wbc.random_robots import random_robot
@@ -21,6 +21,11 @@ KINDS = st.sampled_from(["point", "surface", "grasp"])
 
 def constrained_dynamics(robot, contacts, q, v, tau):
     """(q̈, λ) from ``pin.constraintDynamics`` (exact: no proximal regularisation)."""
+    return constrained_dynamics_full(robot, contacts, q, v, robot.full_torque(tau))
+
+
+def constrained_dynamics_full(robot, contacts, q, v, gen_force):
+    """(q̈, λ) from ``pin.constraintDynamics`` for an nv-vector of generalised forces."""
     model = robot.model
     data = model.createData()
     cms = pin.StdVec_RigidConstraintModel()
@@ -32,8 +37,7 @@ def constrained_dynamics(robot, contacts, q, v, tau):
     for cm in cms:
         cds.append(cm.createData())
     pin.initConstraintDynamics(model, data, cms, cds)
-    qdd = pin.constraintDynamics(model, data, q, v, robot.full_torque(tau), cms, cds,
-                                 pin.ProximalSettings(1e-14, 0.0, 1))
+    qdd = pin.constraintDynamics(model, data, q, v, gen_force, cms, cds, pin.ProximalSettings(1e-14, 0.0, 1))
     return np.array(qdd), np.array(data.lambda_c)
 
 
@@ -213,7 +217,11 @@ def test_without_contacts_it_is_the_ideal_mapping(seed, n, root, axes):
             contact_ideal_torques(robot, q, task, None, force, tau0, hold=False)
         return
     got = contact_ideal_torques(robot, q, task, None, force, tau0, hold=False)
-    assert np.array_equal(got, expected)
+    assert np.array_equal(got, expected)  # (the same code path)
+    # and the constrained-weight formula itself (C13) reduces to it: Φ_c = Φ, E = D, D_cᵀE = G
+    ct = compute_contact_terms(robot, q, task, ())
+    if float(np.linalg.cond(ct.actuated_task_map)) < 1e6:
+        assert rel(_ideal(ct, force, tau0, 0.0), expected) < 1e-8
     # hold=True adds nothing when h = 0 (gravity off, v = 0)
     assert np.array_equal(contact_ideal_torques(robot, q, task, (), force, tau0), expected)
     ct = compute_contact_terms(robot, q, task, ())
@@ -225,10 +233,25 @@ def test_without_contacts_it_is_the_ideal_mapping(seed, n, root, axes):
     assert ct.contact_forces(tau0).shape == (0,)
 
 
+def constrained_weight_reference(ct, force, tau0, delta):
+    """Γ₀ + W⁻¹X_cᵀ(X_cW⁻¹X_cᵀ)⁻¹(F − X_cΓ₀) with W = Φ_c + δΦ from dense explicit matrices
+    (A_c⁻¹ from explicit inverses), independently of the module's factorised formulas."""
+    a, jc, jt = ct.terms.mass_matrix, ct.contact_jacobian, ct.terms.jacobian
+    ai = np.linalg.inv(a)
+    aci = ai - ai @ jc.T @ np.linalg.solve(jc @ ai @ jc.T, jc @ ai)
+    act = ct.robot.actuated_dofs
+    phi_c, phi = aci[np.ix_(act, act)], ai[np.ix_(act, act)]
+    x = np.linalg.solve(jt @ aci @ jt.T, jt @ aci[:, act])
+    wi_xt = np.linalg.solve(phi_c + delta * phi, x.T)
+    return tau0 + wi_xt @ np.linalg.solve(x @ wi_xt, force - x @ tau0)
+
+
 @settings(max_examples=30)
 @given(seed=st.integers(0, 10_000), n=st.integers(9, 13), data=st.data())
-def test_null_space_and_minimum_energy(seed, n, data):
-    """Γ₀ adds no task force; any other torque with the same force has more Γᵀ Φ Γ."""
+def test_null_space_and_minimum_constrained_energy(seed, n, data):
+    """Γ₀ adds no task force; Γ − Γ₀ has the least acceleration energy under the contacts
+    (Γᵀ Φ_c Γ) among the torques with the same force, and among those (they differ by
+    internal-force torques) the least Γᵀ Φ Γ: the limit δ → 0 of the weight W = Φ_c + δ Φ."""
     robot, _ = random_robot(seed, n_joints=n, gravity=True)
     contacts = draw_contacts(data, n)
     rng = np.random.default_rng(seed + 2)
@@ -251,15 +274,66 @@ def test_null_space_and_minimum_energy(seed, n, data):
     free = contact_ideal_torques(robot, q, task, contacts, force, hold=False, terms=ct)
     assert rel(x @ free, force) < 1e-8
     assert np.abs(gamma - hold - free).max() <= 1e-12 * np.abs(gamma).max()
-    # minimum Φ-norm: the Φ-cross term with every force-null-space direction vanishes
+    with_tau0 = contact_ideal_torques(robot, q, task, contacts, force, tau0, hold=False, terms=ct)
+    assert rel(x @ with_tau0, force) < 1e-8
+    phi_c = ct.constrained_actuated_inverse_inertia
     phi = ct.terms.actuated_inverse_inertia
-    null = null_space(x)
-    energy = free @ phi @ free
-    for _ in range(5):
-        pert = null @ rng.normal(size=null.shape[1]) * np.abs(free).max()
-        assert (free + pert) @ phi @ (free + pert) >= energy * (1 - 1e-9)
-    cross = np.abs(null.T @ phi @ free).max() / (np.linalg.norm(phi, 2) * np.linalg.norm(free))
-    assert cross < 1e-8
+    null_x = null_space(x)  # torques that add no task force
+    internal = null_space(ct.constrained_actuation)  # Φ_c Γ = 0: they move nothing
+    for u in (free, with_tau0 - tau0):
+        # first order: the Φ_c cross term with every force-null-space direction vanishes ...
+        cross = np.abs(null_x.T @ phi_c @ u).max() / (np.linalg.norm(phi_c, 2) * np.linalg.norm(u))
+        assert cross < 1e-9
+        # ... and among the Φ_c-minimisers (u + internal-force torques) u has the least Φ-norm
+        if internal.size:
+            tie = np.abs(internal.T @ phi @ u).max() / (np.linalg.norm(phi, 2) * np.linalg.norm(u))
+            assert tie < 1e-9
+        # perturbations within X_c Γ = F only increase Γᵀ W Γ, W = Φ_c + δ Φ (δ = 1e-6)
+        w = phi_c + 1e-6 * phi
+        energy = u @ w @ u
+        for _ in range(5):
+            pert = null_x @ rng.normal(size=null_x.shape[1]) * np.abs(u).max()
+            assert (u + pert) @ w @ (u + pert) >= energy * (1 - 1e-9)
+    # the dense formula with W = Φ_c + δ Φ tends to the mapping as δ → 0 (error O(δ) until the
+    # dense solve's rounding, ~1e-16/δ relative, takes over)
+    errs = [rel(with_tau0, constrained_weight_reference(ct, force, tau0, delta)) for delta in (1e-6, 1e-8)]
+    assert min(errs) < 1e-3
+    # the free-floating weight Φ (δ → ∞: the mapping before) is a different one
+    assert rel(constrained_weight_reference(ct, force, tau0, 1e8), with_tau0) > 1e-4
+
+
+def test_humanoid_moves_as_if_pushed_at_the_task_frame():
+    """Held robot (B̃ of full row rank): the force part of the mapping causes exactly the motion
+    of the force F applied at the task frame by the environment, q̈ = A_c⁻¹ Jᵀ F (the dynamically
+    consistent behaviour), and the null-space part of Γ₀ the posture acceleration minus its task
+    part, (I − J̄_c J) q̈(Γ₀) with J̄_c = A_c⁻¹ Jᵀ Λ_t — both through Pinocchio's constrained
+    dynamics with the generalised force on every coordinate."""
+    robot = load_humanoid()
+    q = crouched(robot)
+    task = wbc.Task("right_palm")
+    rng = np.random.default_rng(4)
+    v = rng.normal(scale=0.3, size=robot.nv)
+    ct = compute_contact_terms(robot, q, task, FEET, v)
+    assert ct.holding_residual < 1e-9 * ct.unheld_acceleration_norm
+    force = np.array([30.0, -10.0, 20.0])
+    tau0 = rng.normal(scale=20.0, size=robot.num_actuated)
+    jt = ct.terms.jacobian
+    sel = robot.selection.T
+
+    def qdd_of(gen_force):  # q̈ of the held robot under an nv-vector of generalised forces
+        out, _ = constrained_dynamics_full(robot, FEET, q, v, gen_force)
+        return out
+
+    base = qdd_of(sel @ ct.holding_torques)
+    pushed = qdd_of(sel @ ct.holding_torques + jt.T @ force)
+    tau = contact_ideal_torques(robot, q, task, FEET, force, v=v, terms=ct)
+    assert rel(qdd_of(sel @ tau) - base, pushed - base) < 1e-9
+    # the null-space part: (I − J̄_c J) of the acceleration Γ₀ alone would cause
+    gam0 = contact_ideal_torques(robot, q, task, FEET, np.zeros(3), tau0, v=v, terms=ct)
+    raw = qdd_of(sel @ (ct.holding_torques + tau0)) - base
+    push_back = qdd_of(sel @ ct.holding_torques + jt.T @ ct.produced_force(tau0)) - base
+    assert rel(qdd_of(sel @ gam0) - base, raw - push_back) < 1e-9
+    assert np.abs(jt @ (qdd_of(sel @ gam0) - base)).max() < 1e-9 * np.abs(raw).max()
 
 
 def test_holding_torques_least_norm_and_residual():

@@ -39,7 +39,7 @@ import numpy as np
 from . import linalg, mappings
 from .contact_terms import ContactTerms, compute_contact_terms
 from .contacts import as_contacts
-from .exceptions import InvalidInputError, UndefinedMappingError
+from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
 from .robot import Robot
 from .task import Task
 from .terms import DEFAULT_RCOND
@@ -145,6 +145,14 @@ def force_torques(ct: ContactTerms, force: np.ndarray, tau0: np.ndarray | None =
                                       rcond=rcond, terms=ct.terms)
     if damping == 0:
         ct.check_rank(rcond)
+        ln, rc, n = ct._consistent_gram
+        if ln is None or rc < rcond:
+            m = ct.task.dim
+            s = np.sqrt(np.maximum(np.linalg.eigvalsh(n)[::-1], 0.0))  # cosines, descending
+            rank = int((s >= rcond * max(float(s[0]), 1e-300)).sum())
+            cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+            raise RankDeficientError(min(rank, m - 1), m, cond, what="D_cᵀ E = Cᵀ P_B̃ C (the task "
+                                     "accelerations the torques can cause through the contacts)")
     else:
         ct._check_task()
     tau = _ideal(ct, force, tau0, damping)
@@ -161,21 +169,22 @@ def force_torques(ct: ContactTerms, force: np.ndarray, tau0: np.ndarray | None =
 
 
 def _ideal(ct: ContactTerms, force, tau0, damping: float) -> np.ndarray:
+    """y = E (D_cᵀE)⁻¹ (Λ_t⁻¹ F − D_cᵀ y₀) + y₀ and Γ = L_M y (C13); damped: (D_cᵀE + μ² I)⁻¹."""
     d = ct.actuated_task_map  # D_c, k × m
-    xdd = ct.inverse_task_inertia @ force  # Λ_t⁻¹ F, the task acceleration of the force
-    if damping == 0:
-        lg = ct.gram_cholesky[0]
-        y = d @ linalg.cho_solve(lg, xdd)
-    else:
-        g = d.T @ d
-        lam2 = damping * damping * max(float(np.trace(g)), 1e-300)
-        y = d @ np.linalg.solve(g + lam2 * np.eye(g.shape[0]), xdd)
+    e = ct.consistent_task_map  # E = B̃⁺ C, k × m
     lm = ct.terms.actuated_inertia_cholesky
-    if tau0 is not None:
-        r_tau0 = linalg.tri_solve(lm, tau0, lower=True)
-        if damping == 0:
-            y += r_tau0 - d @ linalg.cho_solve(ct.gram_cholesky[0], d.T @ r_tau0)
-        else:
-            g = d.T @ d
-            y += r_tau0 - d @ np.linalg.lstsq(g, d.T @ r_tau0, rcond=None)[0]
+    xdd = ct.inverse_task_inertia @ force  # Λ_t⁻¹ F, the task acceleration of the force
+    y0 = None if tau0 is None else linalg.tri_solve(lm, tau0, lower=True)
+    if damping == 0:
+        rhs = xdd if y0 is None else xdd - d.T @ y0
+        y = e @ linalg.cho_solve(ct._consistent_gram[0], rhs)  # (D_cᵀE)⁻¹ by its Cholesky factor
+        if y0 is not None:
+            y += y0
+    else:
+        me = d.T @ e
+        me = 0.5 * (me + me.T)
+        lam2 = damping * damping * max(float(np.trace(me)), 1e-300)
+        y = e @ np.linalg.solve(me + lam2 * np.eye(me.shape[0]), xdd)
+        if y0 is not None:
+            y += y0 - e @ np.linalg.lstsq(me, d.T @ y0, rcond=None)[0]
     return lm @ y

@@ -697,7 +697,16 @@ def _polish(mats: ContactQPMatrices, tau, duals, n_in, max_rounds: int = 30, ini
         if na:
             mtol = 1e-9 * max(float(np.abs(mult).max()), 1e-300)
             worst = int(np.argmin(mult))
-            if mult[worst] < -mtol:
+            if mult[worst] >= -mtol and mult[worst] < 0 and lh is not None:
+                # a wrong-sign multiplier below the relative tolerance still matters when its row
+                # holds x along the flat ε-directions of H: the first-order move of x on dropping
+                # it, H⁻¹ aᵢ μᵢ, decides (largest move first)
+                neg = np.flatnonzero(mult < 0)
+                move = np.abs(linalg.cho_solve(lh, a_all[idx[neg]].T * mult[neg])).max(axis=0)
+                worst = int(neg[np.argmax(move)])
+                if move.max() <= 1e-9 * max(1.0, float(np.abs(x).max())):
+                    worst = -1
+            if worst >= 0 and mult[worst] < 0 and (mult[worst] < -mtol or lh is not None):
                 work.discard(int(idx[worst]))
                 exact = False
                 continue

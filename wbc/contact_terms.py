@@ -159,6 +159,7 @@ class ContactTerms:
         # passive coordinates first (a floating base) or none (a fixed base): L⁻¹Sᵀ = [0; L_M⁻¹]
         self._fast = bool(robot._contiguous or robot.passive_dofs.size == 0)
         self._nb = int(robot.passive_dofs.size)
+        self._pinv_fast = False  # set by ``_pinv`` when its Woodbury path is taken
 
     # ---------------------------------------------------------------- kinematics
     @cached_property
@@ -547,55 +548,120 @@ class ContactTerms:
             cond = float(s.max() / s.min()) if s.size == m and s.min() > 0 else float("inf")
             raise RankDeficientError(min(rank, m - 1), m, cond, what="X_c = Λ_t J A_c⁻¹ Sᵀ")
 
-    # ---------------------------------------------------------------- holding torques
+    # ---------------------------------------------------------------- holding and task torques
     @cached_property
-    def _holding(self) -> tuple[np.ndarray, float]:
-        """(Γ_h, residual): y_h = B̃⁺ r (minimum-norm least squares), Γ_h = L_M y_h.
+    def _pinv(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(y_h, E, residual): B̃⁺ [r, C] in one solve — y_h = B̃⁺ r (the holding torques,
+        Γ_h = L_M y_h) and E = B̃⁺ C (k × m, the least-norm y whose constrained acceleration is
+        that of a unit task force, module doc) — and ‖B̃ y_h − r‖.
 
-        With the passive coordinates first, B̃ = Q_⊥,aᵀ and B̃ B̃ᵀ = I − Q_⊥,bᵀ Q_⊥,b, so (Woodbury,
-        with G_b = Q₁,b Q₁,bᵀ = I − Q_⊥,b Q_⊥,bᵀ, n_b × n_b) the minimum-norm solution of B̃ y = r is
-        y_h = ĥ_⊥,a − Q₁,a Q₁,bᵀ G_b⁻¹ ĥ_⊥,b — one 6 × 6 Cholesky factorisation. B̃ has full row
-        rank iff G_b is invertible (cond(G_b) = cond(B̃)²). When G_b is ill-conditioned, or
-        otherwise, B̃ᵀ = Q R (QR) and y_h = Q R⁻ᵀ r when R is well conditioned, else an SVD-based
-        least squares with the relative threshold HOLD_RCOND.
+        Both right-hand sides are given in whitened coordinates by Q_⊥ [r, C] = [ĥ_⊥, Ĵ_⊥] =
+        P_⊥ [ĥ, Ĵ] (``_projected``). With the passive coordinates first, B̃ = Q_⊥,aᵀ and B̃ B̃ᵀ =
+        I − Q_⊥,bᵀ Q_⊥,b, so (Woodbury, with G_b = Q₁,b Q₁,bᵀ = I − Q_⊥,b Q_⊥,bᵀ, n_b × n_b) the
+        minimum-norm solution of B̃ y = w for x = Q_⊥ w is y = x_a − Q₁,a Q₁,bᵀ G_b⁻¹ x_b — one
+        6 × 6 Cholesky factorisation for all 1 + m columns. B̃ has full row rank iff G_b is
+        invertible (cond(G_b) = cond(B̃)²). When G_b is ill-conditioned, or otherwise, B̃ᵀ = Q R
+        (QR) and y = Q R⁻ᵀ w when R is well conditioned, else an SVD-based least squares with the
+        relative threshold HOLD_RCOND (B̃⁺ truncated).
         """
-        lm = self.terms.actuated_inertia_cholesky
-        h_perp = self._projected[1]
+        h_perp, j_perp = self._projected[1], self._projected[0]
         nb, nc = self._nb, self.num_rows
+        m = j_perp.shape[1]
         if self._fast and nc and nb <= nc:
             q1 = self._qr[0]
             q1b, q1a = q1[:nb], q1[nb:]
-            y = h_perp[nb:].copy()
+            y = np.empty((self.robot.nv - nb, 1 + m))
+            y[:, 0] = h_perp[nb:]
+            y[:, 1:] = j_perp[nb:]
             ok = True
             if nb:
+                xb = np.empty((nb, 1 + m), order="F")
+                xb[:, 0] = h_perp[:nb]
+                xb[:, 1:] = j_perp[:nb]
                 try:
                     lg = linalg.cholesky_lower(q1b @ q1b.T)
                     ok = linalg.triangular_rcond(lg, lower=True) > _HOLD_FAST_RCOND
                 except linalg.NotPositiveDefinite:
                     ok = False
                 if ok:
-                    y -= q1a @ (q1b.T @ linalg.cho_solve(lg, h_perp[:nb]))
+                    y -= q1a @ (q1b.T @ linalg.cho_solve(lg, xb))
             if ok:
                 e = np.empty(self.robot.nv)
                 e[:nb] = 0.0
-                e[nb:] = y
+                e[nb:] = y[:, 0]
                 e -= self._whitened[0]
-                return lm @ y, float(np.linalg.norm(self._perp(e)))
+                self._pinv_fast = True
+                return y[:, 0].copy(), y[:, 1:].copy(), float(np.linalg.norm(self._perp(e)))
         b_tilde = self.mass_normalised_actuation
-        r = self._q_perp.T @ h_perp
+        k = self.robot.num_actuated
         if b_tilde.size == 0:
-            return np.zeros(self.robot.num_actuated), float(np.linalg.norm(r))
-        p, k = b_tilde.shape
+            r = self._q_perp.T @ h_perp
+            return np.zeros(k), np.zeros((k, m)), float(np.linalg.norm(r))
+        rhs = self._q_perp.T @ np.column_stack((h_perp, j_perp))  # [r, C]
+        p = b_tilde.shape[0]
         if p <= k:
             qr, tau, _, info = dgeqrf(b_tilde.T)
             rr = qr[:p, :p]  # only its upper triangle is read (R of the QR)
             if info == 0 and np.abs(rr.diagonal()).min() > 0 and \
                     linalg.triangular_rcond(rr, lower=False) > 1e3 * HOLD_RCOND:
                 q, _, info = dorgqr(qr, tau)
-                y = q @ linalg.tri_solve(rr, r, lower=False, trans=True)
-                return lm @ y, float(np.linalg.norm(b_tilde @ y - r))
-        y, *_ = np.linalg.lstsq(b_tilde, r, rcond=HOLD_RCOND)
-        return lm @ y, float(np.linalg.norm(b_tilde @ y - r))
+                y = q @ linalg.tri_solve(rr, rhs, lower=False, trans=True)
+                return y[:, 0], y[:, 1:], float(np.linalg.norm(b_tilde @ y[:, 0] - rhs[:, 0]))
+        y, *_ = np.linalg.lstsq(b_tilde, rhs, rcond=HOLD_RCOND)
+        return y[:, 0], y[:, 1:], float(np.linalg.norm(b_tilde @ y[:, 0] - rhs[:, 0]))
+
+    @cached_property
+    def _holding(self) -> tuple[np.ndarray, float]:
+        """(Γ_h, residual): Γ_h = L_M y_h with y_h = B̃⁺ r (``_pinv``)."""
+        y_h, _, residual = self._pinv
+        return self.terms.actuated_inertia_cholesky @ y_h, residual
+
+    @cached_property
+    def consistent_task_map(self) -> np.ndarray:
+        """E = B̃⁺ C, k × m (in y = L_M⁻¹ Γ): L_M E F is the least-ΓᵀΦΓ torque whose constrained
+        acceleration is closest (A-metric) to A_c⁻¹ Jᵀ F, that of the force F applied at the task
+        frame (equal to it when B̃ has full row rank: the robot can be held); D_cᵀ E = Cᵀ P_B̃ C
+        (= Λ_t⁻¹ then). The task part of the contact ideal mapping (C11, :mod:`wbc.contact_mappings`)."""
+        return self._pinv[1]
+
+    @cached_property
+    def _consistent_gram(self) -> tuple[np.ndarray | None, float, np.ndarray | None]:
+        """(L, rcond, N) for solves with D_cᵀ E = L Lᵀ (m × m). N = R_C⁻ᵀ D_cᵀ E R_C⁻¹ = U_Cᵀ P_B̃ U_C
+        has its eigenvalues in [0, 1] — the squared cosines of the principal angles between the
+        task accelerations Q_⊥ C and the accelerations the torques can cause, Q_⊥ B̃ — and rcond
+        is the rcond estimate of its Cholesky factor L_N (scale free); L = R_Cᵀ L_N. When the
+        Woodbury path of ``_pinv`` was taken (B̃ of full row rank: the robot can be held)
+        N = I, D_cᵀ E = Λ_t⁻¹, rcond = 1 and L is the Cholesky factor of the computed D_cᵀ E.
+        L is None when the factorisation fails.
+
+        Raises:
+            TaskBlockedError: Λ_t does not exist.
+        """
+        self._check_task()
+        me = self.actuated_task_map.T @ self.consistent_task_map
+        me += me.T
+        me *= 0.5
+        if self._held_exactly:
+            try:
+                return linalg.cholesky_lower(me), 1.0, None
+            except linalg.NotPositiveDefinite:  # pragma: no cover - D_cᵀE = Λ_t⁻¹ ≻ 0 here
+                pass
+        r_c = self._task_qr[0]
+        a = linalg.tri_solve(r_c, me, lower=False, trans=True)
+        n = linalg.tri_solve(r_c, a.T, lower=False, trans=True)
+        n += n.T
+        n *= 0.5
+        try:
+            ln = linalg.cholesky_lower(n)
+        except linalg.NotPositiveDefinite:
+            return None, 0.0, n
+        return r_c.T @ ln, linalg.triangular_rcond(ln, lower=True), n
+
+    @property
+    def _held_exactly(self) -> bool:
+        """``_pinv`` took the Woodbury path: B̃ has full row rank (cond(B̃) ≲ 1e4)."""
+        self._pinv  # noqa: B018  (sets _pinv_fast)
+        return self._pinv_fast
 
     @property
     def holding_torques(self) -> np.ndarray:
