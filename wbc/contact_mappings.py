@@ -4,32 +4,73 @@ With the contacts held rigidly (:mod:`wbc.contact_terms`), actuated torques Γ p
 F = X_c Γ with X_c = Λ_t J A_c⁻¹ Sᵀ (C6), and the holding torques Γ_h cancel the acceleration of
 the constrained dynamics due to h (gravity, Coriolis). The contact-consistent ideal mapping is::
 
-    Γ = Γ_h + Γ₀ + M X_cᵀ (X_c M X_cᵀ)⁻¹ (F − X_c Γ₀)        (hold=True)            (C11)
-    Γ =       Γ₀ + M X_cᵀ (X_c M X_cᵀ)⁻¹ (F − X_c Γ₀)        (hold=False)
+    Γ = Γ_h + Γ₀ + W⁻¹ X_cᵀ (X_c W⁻¹ X_cᵀ)⁻¹ (F − X_c Γ₀)     (hold=True)            (C11)
+    Γ =       Γ₀ + W⁻¹ X_cᵀ (X_c W⁻¹ X_cᵀ)⁻¹ (F − X_c Γ₀)     (hold=False)
+    W = Φ_c + δ Φ,   δ → 0⁺                                                           (C12)
 
-with M = Φ⁻¹ the actuated inertia of the free-floating robot (``TaskTerms.actuated_inertia``): the
-torques Γ − Γ_h are the least Φ-norm ((Γ − Γ_h − Γ₀)ᵀ Φ (Γ − Γ_h − Γ₀), the paper's weight of
-:mod:`wbc.mappings`) among those with X_c (Γ − Γ_h) = F. Without contacts (and ``hold=False``) it is
-exactly :func:`wbc.mappings.ideal_torques`.
+with Φ_c = S A_c⁻¹ Sᵀ (C10) and Φ = S A⁻¹ Sᵀ: Γ − Γ_h − Γ₀ is the torque of least
+(Γ − Γ_h − Γ₀)ᵀ W (Γ − Γ_h − Γ₀) with X_c (Γ − Γ_h) = F.
 
-Why Φ and not Φ_c = S A_c⁻¹ Sᵀ: the internal-force torques (the null space of B) cause no
-acceleration at all under the contacts, so Φ_c gives them zero weight and does not pick one
-answer; Φ weighs every torque and gives the unique minimiser, which is also the unconstrained
-optimum of the contact QP (:mod:`wbc.contact_qp`).
+The weight
+----------
+Γᵀ Φ_c Γ = q̈ᵀ A q̈ of q̈ = A_c⁻¹ Sᵀ Γ is the acceleration energy the torques cause **under the
+contacts** (Gauss): the task torques then cause the least motion that produces the task force — the
+dynamically consistent choice (Sentis & Khatib, with Φ_c in place of the paper's Φ), and
+null-space torques do not disturb the task dynamically. Φ_c is singular along the internal-force
+torques (the null space of B: they change λ and move nothing); δ Φ breaks that tie — among the
+torques of least acceleration energy, the least Γᵀ Φ Γ, i.e. (Φ = Φ_c + Kᵀ Λ_c⁻¹ K) the least
+change of the contact forces — in the metric of Γ_h, and the weight stays Φ without contacts
+(Φ_c = Φ). The code takes the exact limit δ → 0⁺ (no δ to choose; it is the lexicographic
+solution: least Γᵀ Φ_c Γ first, then least Γᵀ Φ Γ).
 
-What the torques do: with ``hold=True`` the joint accelerations are those of the force alone,
-q̈ = A_c⁻¹ Sᵀ (Γ − Γ_h) + (velocity/contact-drift terms), so the task acceleration is
-ẍ = Λ_t⁻¹ F + (drift): F is the force beyond what holds the robot still (at v = 0 and F = 0 the
-robot does not move when it can be held, i.e. ``holding_residual`` = 0). With ``hold=False``
-ẍ = Λ_t⁻¹ F + J A_c⁻¹(−h) + drift: the force the torques add to whatever gravity does.
+In y = L_M⁻¹ Γ (ΓᵀΦΓ = ‖y‖², Γᵀ Φ_c Γ = ‖B̃ y‖², X_c = Λ_t D_cᵀ L_M⁻¹, D_c = B̃ᵀ C) split
+y = y_r + y_n, y_r ∈ range(B̃ᵀ), y_n ∈ null(B̃) (the internal-force torques, orthogonal to y_r).
+W_y = B̃ᵀ B̃ + δ I is block-diagonal in that split and D_c ∈ range(B̃ᵀ), so the constraint
+D_cᵀ (y − y₀) = t, t = Λ_t⁻¹ (F − X_c Γ₀) = Λ_t⁻¹ F − D_cᵀ y₀, involves y_r only: for every δ > 0
+the internal-force part of y − y₀ is zero and its range part is
+(B̃ᵀB̃ + δ)⁻¹ D_c (D_cᵀ (B̃ᵀB̃ + δ)⁻¹ D_c)⁻¹ t, which tends (error O(δ/σ_min(B̃)²)) to::
 
-Computation (as :mod:`wbc.mappings`, with D → D_c and Λ⁻¹ → Λ_t⁻¹): in y = L_M⁻¹ Γ,
-X_c = Λ_t D_cᵀ L_M⁻¹ and
+    y − y₀ = E (D_cᵀ E)⁻¹ t,   E = (B̃ᵀ B̃)⁺ D_c = B̃⁺ C   (k × m)
+    Γ = Γ_h + Γ₀ + L_M E (D_cᵀ E)⁻¹ (Λ_t⁻¹ F − D_cᵀ L_M⁻¹ Γ₀)                         (C13)
 
-    Γ − Γ_h = L_M [ D_c (D_cᵀ D_c)⁻¹ Λ_t⁻¹ F + (I − P_Dc) L_M⁻¹ Γ₀ ],   P_Dc = D_c (D_cᵀ D_c)⁻¹ D_cᵀ,
+E = ``ContactTerms.consistent_task_map`` comes from the same B̃⁺ solve as the holding torques
+(y_h = B̃⁺ r: one 6 × 6 Woodbury solve for 1 + m columns on a floating base) and D_cᵀE is m × m:
+no k × k matrix is formed.
 
-(M X_cᵀ (X_c M X_cᵀ)⁻¹ = L_M D_c Λ_t Λ_t⁻¹ (D_cᵀ D_c)⁻¹ Λ_t⁻¹ = L_M D_c G_c⁻¹ Λ_t⁻¹); the damped
-variant replaces G_c⁻¹ by (G_c + μ² I)⁻¹, μ² = λ² trace(G_c).
+What the torques do. B̃ E = P_B̃ C. When B̃ has full row rank (the contacts and the actuators can
+hold the robot, ``holding_residual`` = 0: the standing humanoid) B̃ E = C, D_cᵀ E = Cᵀ C = Λ_t⁻¹,
+and (C13) reads Γ − Γ_h = L_M E F + (I − L_M E Λ_t D_cᵀ L_M⁻¹) Γ₀ with
+
+    q̈(L_M E F) = L⁻ᵀ Q_⊥ B̃ E F = L⁻ᵀ Q_⊥ C F = A_c⁻¹ Jᵀ F:
+
+the robot moves exactly as if the environment pushed the task frame with F, contacts held, and
+among the torques that cause that motion Γ − Γ_h − Γ₀ has the least Γᵀ Φ Γ, as Γ_h. The null-space
+part of Γ₀ causes q̈(Γ₀) − A_c⁻¹ Jᵀ Λ_t J q̈(Γ₀) = (I − J̄_c J) q̈(Γ₀), J̄_c = A_c⁻¹ Jᵀ Λ_t: the
+dynamically consistent null-space projection of the acceleration Γ₀ asks for (the closest
+acceleration in the A-metric that leaves the task alone). With ``hold=True`` the task acceleration
+is ẍ = Λ_t⁻¹ F + (velocity and contact-drift terms): F is the force beyond what holds the robot
+still (at v = 0 and F = 0 a robot that can be held does not move). With ``hold=False``
+ẍ = Λ_t⁻¹ F + J A_c⁻¹ (−h) + drift. When B̃ lacks full row rank (one point contact under a floating
+base) (C13) still gives X_c (Γ − Γ_h) = F exactly; its motion is the least-energy one the torques
+can cause.
+
+Why (the finding, 2026-12-13). The previous weight was Φ, the free-floating one (W = Φ in C11:
+the paper's weight of :mod:`wbc.mappings`, least Γᵀ Φ Γ = least acceleration energy *plus* contact
+force change). Its task torques also accelerate the rest of the body, and its projection of Γ₀ is
+not the dynamically consistent one. In closed loop on the standing humanoid
+(``humanoid_standing_push``) with a posture spring (``null_stiffness = 25`` 1/s², Γ₀ of
+:mod:`wbc.contact_controllers`) driven by ``ideal``, Φ diverged from ~1.2 s (max |v| 14 rad/s at
+3 s, a sole pulling on the floor with 2.1 kN, later the contact Jacobian loses rank); with (C12)
+the run settles (hand error 5e-4 m, max |v| 4e-3 after 3 s, both soles above 330 N throughout).
+The price: the task force is made with whole-body motion, whose momentum the contacts must supply.
+Asked for 150 N sideways at the palm, the standing humanoid's ideal torques are 225 N·m (Φ: 55) and
+one sole pulls with 518 N (Φ: 363 / 398 N on the soles), so on a slippery floor the QP must trade
+force (``wbc.contact_qp``; docs/contacts.md).
+
+Without contacts Φ_c = Φ, B̃⁺ C = D and (C13) is the paper's mapping (the code calls
+:func:`wbc.mappings.ideal_torques` itself then: bit-identical). ``damping > 0``: damped least
+squares on the task acceleration, y − y₀ = E (D_cᵀE + μ² I)⁻¹ Λ_t⁻¹ F − E (D_cᵀE)⁺ D_cᵀ y₀ with
+μ² = λ² trace(D_cᵀ E) (D_cᵀ D_c without contacts, as :mod:`wbc.mappings`).
 """
 
 from __future__ import annotations
@@ -99,12 +140,12 @@ def contact_ideal_torques(
         contacts: the :class:`~wbc.contacts.Contact` (s) held, or None.
         force: desired task force F (m; N or N·m): with ``hold=True`` the force beyond what
             holds the robot still; X_c (Γ − Γ_h) = F.
-        tau0: secondary actuated torque Γ₀ (k; N or N·m), projected (Φ-orthogonally) into the null
+        tau0: secondary actuated torque Γ₀ (k; N or N·m), projected (W-orthogonally, C12) into the null
             space of X_c; default zero.
         v: velocity (nv; m/s, rad/s), or None for zero (enters Γ_h through h(q, v) and J̇_c v).
         hold: add the holding torques Γ_h (default True).
         damping: 0 for the exact mapping (raises when X_c is rank deficient); > 0 for the damped
-            least-squares best effort (λ relative to the Frobenius norm of D_c).
+            least-squares best effort (λ relative to √trace(D_cᵀ E), module doc).
         rcond: relative singular-value threshold of the rank test.
         terms: the :class:`~wbc.contact_terms.ContactTerms` at this state, if already computed.
 
@@ -113,7 +154,7 @@ def contact_ideal_torques(
         X_c Γ = F (no hold).
 
     Raises:
-        RankDeficientError: X_c has rank below m (``damping=0``); TaskBlockedError when the
+        RankDeficientError: X_c (or D_cᵀ E) has rank below m (``damping=0``); TaskBlockedError when the
             contacts hold a task direction; RedundantContactsError when J_c is rank deficient.
         InvalidInputError: bad shapes or values.
     """
@@ -135,7 +176,7 @@ def contact_ideal_torques(
 
 def force_torques(ct: ContactTerms, force: np.ndarray, tau0: np.ndarray | None = None, *,
                   damping: float = 0.0, rcond: float = DEFAULT_RCOND) -> np.ndarray:
-    """Γ₀ + M X_cᵀ (X_c M X_cᵀ)⁻¹ (F − X_c Γ₀) (C11 without Γ_h) from validated inputs.
+    """Γ₀ + W⁻¹ X_cᵀ (X_c W⁻¹ X_cᵀ)⁻¹ (F − X_c Γ₀) (C11 without Γ_h, computed as C13) from validated inputs.
 
     Without contacts this is :func:`wbc.mappings.ideal_torques` itself (same code path, so the
     same numbers to the last bit).

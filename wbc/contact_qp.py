@@ -36,15 +36,28 @@ internal-force torques: they move λ, not the robot) are therefore fixed by the 
 (ε = ``secondary_weight`` · trace(D_c Λ_t D_cᵀ), default 1e-8): they are the QP's first resort to
 bring λ into the cones, nearly free, and among them the QP takes the least change of λ.
 
+Consistency with the ideal's weight: Γ* minimises (Γ − Γ_h − Γ₀)ᵀ (Φ_c + δ Φ)(Γ − Γ_h − Γ₀),
+δ → 0, under the force (C11–C13), so Φ_c (Γ* − Γ_h − Γ₀) ∈ range(X_cᵀ). On the set where the force
+is exact (P (Γ − Γ*) = 0) the objective (Q1) is w (Γ − Γ*)ᵀ Φ_c (Γ − Γ*) + ε ‖Γ − Γ*‖²_Φ, and its
+Φ_c part equals w (Γ − Γ_h − Γ₀)ᵀ Φ_c (Γ − Γ_h − Γ₀) up to a constant: the QP ranks the torques
+that produce the force exactly as the ideal mapping does (the ε-term, centred on Γ*, is that
+mapping's tie-break with δ = ε/w; Γ* has the internal-force part of Γ_h + Γ₀). With the previous
+ideal weight Φ the motion term measured the distance from torques that were not of least Φ_c.
+
 Why not the force alone (a lexicographic primary): when torque limits bind, the force-optimal set
 is reached by accelerating the whole body — on the standing humanoid with μ = 0.05 asked for
-250 N sideways the force-only optimum is 225 N with max |q̈| ≈ 6.7e4 rad/s² and one foot loaded
-with 4910 N (the ideal torques for 225 N accelerate it at 3.5e3): in closed loop that throws the
-robot around. With w = 0.1 the QP gives 199 N at max |q̈| 2.9e3 (the ideal for 199 N: 3.1e3),
-feet 515 / 256 N. w is the trade-off, stated: smaller w buys force with motion (w = 1e-3: 220 N
-at 3.4e4 rad/s²), larger w approaches Gauss's principle (w = 1: min ‖q̈ − q̈*‖_A, 198 N). When
-only cones bind and the internal forces can fix them, the force and the motion are kept (to
-~ε: 7e-7 N of a 150 N push on μ = 0.05).
+250 N sideways the force-only optimum (w = 1e-4) is 225 N with max |q̈| ≈ 5.3e4 rad/s² (the
+ideal torques for 225 N accelerate it at 3.2e3): in closed loop that throws the robot around.
+With w = 0.1 the QP gives 198 N at max |q̈| 3.0e3 (the ideal for 198 N: 2.8e3), soles 122 /
+643 N. w is the trade-off, stated: smaller w buys force with motion (w = 1e-3: 220 N at
+3.4e4 rad/s²), larger w approaches Gauss's principle (w = 1: min ‖q̈ − q̈*‖_A, 197 N). When only
+cones bind and the internal forces can fix them, the force and the motion are kept (to ~ε).
+When they cannot — the ideal's motion itself needs more friction than the soles have — the motion
+changes and force is traded at w: a 150 N sideways push on μ = 0.05 is produced 0.12 N short
+(w = 0.1; 1.3e-4 N with w = 1e-4), because the constrained-weight Γ* makes the force with
+whole-body motion whose momentum the soles must supply (its λ: one sole at −518 N). (With the
+previous, free-floating ideal weight Γ* moved mostly the arm, the internal forces sufficed and
+that push was exact to 7e-7 N; docs/contacts.md.)
 
 Every term vanishes at Γ*, so for all w, ε > 0 Γ* is the unconstrained minimiser: when Γ* is
 within the limits and the cones (to 1e-9 relative) it is returned as it is

@@ -64,6 +64,15 @@ When B̃ lacks full row rank (one point contact: the contacts and the actuators
 cannot hold the robot) Γ_h is the least-squares solution and ``holding_residual`` =
 ‖B Γ_h − r‖ = ‖q̈‖_A (the A-metric norm of the acceleration left, √(q̈ᵀ A q̈), √kg·m/s²; at v = 0)
 is > 0.
+
+Task torques
+------------
+The same solve, with the right-hand side C = Q_⊥ᵀ Ĵ (whitened: Ĵ_⊥ = P_⊥ Ĵ) in place of r, gives
+E = B̃⁺ C (``consistent_task_map``, k × m): L_M E F is the least-Γᵀ Φ Γ torque whose constrained
+acceleration is (closest in the A-metric to) A_c⁻¹ Jᵀ F, the motion of the force F applied at the
+task frame. It is the task part of the contact ideal mapping with the constrained weight (C11–C13,
+:mod:`wbc.contact_mappings`); D_cᵀ E = Cᵀ P_B̃ C (= Λ_t⁻¹ when B̃ has full row rank) is its m × m
+system (``_consistent_gram``). Computed together with Γ_h: 1 + m columns, one 6 × 6 Cholesky.
 """
 
 from __future__ import annotations
@@ -159,7 +168,8 @@ class ContactTerms:
         # passive coordinates first (a floating base) or none (a fixed base): L⁻¹Sᵀ = [0; L_M⁻¹]
         self._fast = bool(robot._contiguous or robot.passive_dofs.size == 0)
         self._nb = int(robot.passive_dofs.size)
-        self._pinv_fast = False  # set by ``_pinv`` when its Woodbury path is taken
+        self._pinv_fast = False
+        """``_pinv`` took the Woodbury path: B̃ has full row rank (cond(B̃) ≲ 1e4)."""
 
     # ---------------------------------------------------------------- kinematics
     @cached_property
@@ -275,19 +285,20 @@ class ContactTerms:
         return x - q1 @ (q1.T @ x) if self.num_rows else x.copy()
 
     @cached_property
-    def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Ĵ_⊥, ĥ_⊥, Q₁ᵀĥ) with Ĵ_⊥ = P_⊥ Ĵ = Q_⊥ C and ĥ_⊥ = P_⊥ ĥ = Q_⊥ r (C7)."""
+    def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Ĵ_⊥, ĥ_⊥, Q₁ᵀĥ, [Ĵ_⊥, ĥ_⊥]) with Ĵ_⊥ = P_⊥ Ĵ = Q_⊥ C and ĥ_⊥ = P_⊥ ĥ = Q_⊥ r (C7);
+        the first two are views of the last (nv × (m + 1))."""
         h_hat = self._whitened[0]
         j_hat = self.terms._c_full
         q1 = self._qr[0]
-        if not self.num_rows:
-            return j_hat.copy(), h_hat.copy(), np.zeros(0)
         x = np.empty((j_hat.shape[0], j_hat.shape[1] + 1), order="F")
         x[:, :-1] = j_hat
         x[:, -1] = h_hat
+        if not self.num_rows:
+            return x[:, :-1], x[:, -1], np.zeros(0), x
         top = q1.T @ x
         perp = x - q1 @ top
-        return perp[:, :-1], perp[:, -1], top[:, -1]
+        return perp[:, :-1], perp[:, -1], top[:, -1], perp
 
     @cached_property
     def _s_top(self) -> np.ndarray:
@@ -564,40 +575,37 @@ class ContactTerms:
         (QR) and y = Q R⁻ᵀ w when R is well conditioned, else an SVD-based least squares with the
         relative threshold HOLD_RCOND (B̃⁺ truncated).
         """
-        h_perp, j_perp = self._projected[1], self._projected[0]
+        j_perp, h_perp, _, both = self._projected  # both = [Ĵ_⊥, ĥ_⊥]
         nb, nc = self._nb, self.num_rows
         m = j_perp.shape[1]
         if self._fast and nc and nb <= nc:
             q1 = self._qr[0]
             q1b, q1a = q1[:nb], q1[nb:]
-            y = np.empty((self.robot.nv - nb, 1 + m))
-            y[:, 0] = h_perp[nb:]
-            y[:, 1:] = j_perp[nb:]
+            y = both[nb:]  # a view: replaced by a new array below (never written)
             ok = True
             if nb:
-                xb = np.empty((nb, 1 + m), order="F")
-                xb[:, 0] = h_perp[:nb]
-                xb[:, 1:] = j_perp[:nb]
                 try:
                     lg = linalg.cholesky_lower(q1b @ q1b.T)
                     ok = linalg.triangular_rcond(lg, lower=True) > _HOLD_FAST_RCOND
                 except linalg.NotPositiveDefinite:
                     ok = False
                 if ok:
-                    y -= q1a @ (q1b.T @ linalg.cho_solve(lg, xb))
+                    y = y - q1a @ (q1b.T @ linalg.cho_solve(lg, both[:nb]))
+            else:
+                y = y.copy()
             if ok:
                 e = np.empty(self.robot.nv)
                 e[:nb] = 0.0
-                e[nb:] = y[:, 0]
+                e[nb:] = y[:, -1]
                 e -= self._whitened[0]
                 self._pinv_fast = True
-                return y[:, 0].copy(), y[:, 1:].copy(), float(np.linalg.norm(self._perp(e)))
+                return y[:, -1], y[:, :-1], float(np.linalg.norm(self._perp(e)))
         b_tilde = self.mass_normalised_actuation
         k = self.robot.num_actuated
         if b_tilde.size == 0:
             r = self._q_perp.T @ h_perp
             return np.zeros(k), np.zeros((k, m)), float(np.linalg.norm(r))
-        rhs = self._q_perp.T @ np.column_stack((h_perp, j_perp))  # [r, C]
+        rhs = self._q_perp.T @ both  # [C, r]
         p = b_tilde.shape[0]
         if p <= k:
             qr, tau, _, info = dgeqrf(b_tilde.T)
@@ -606,9 +614,9 @@ class ContactTerms:
                     linalg.triangular_rcond(rr, lower=False) > 1e3 * HOLD_RCOND:
                 q, _, info = dorgqr(qr, tau)
                 y = q @ linalg.tri_solve(rr, rhs, lower=False, trans=True)
-                return y[:, 0], y[:, 1:], float(np.linalg.norm(b_tilde @ y[:, 0] - rhs[:, 0]))
+                return y[:, -1], y[:, :-1], float(np.linalg.norm(b_tilde @ y[:, -1] - rhs[:, -1]))
         y, *_ = np.linalg.lstsq(b_tilde, rhs, rcond=HOLD_RCOND)
-        return y[:, 0], y[:, 1:], float(np.linalg.norm(b_tilde @ y[:, 0] - rhs[:, 0]))
+        return y[:, -1], y[:, :-1], float(np.linalg.norm(b_tilde @ y[:, -1] - rhs[:, -1]))
 
     @cached_property
     def _holding(self) -> tuple[np.ndarray, float]:
@@ -630,7 +638,7 @@ class ContactTerms:
         has its eigenvalues in [0, 1] — the squared cosines of the principal angles between the
         task accelerations Q_⊥ C and the accelerations the torques can cause, Q_⊥ B̃ — and rcond
         is the rcond estimate of its Cholesky factor L_N (scale free); L = R_Cᵀ L_N. When the
-        Woodbury path of ``_pinv`` was taken (B̃ of full row rank: the robot can be held)
+        Woodbury path of ``_pinv`` was taken (``_pinv_fast``: B̃ of full row rank, the robot can be held)
         N = I, D_cᵀ E = Λ_t⁻¹, rcond = 1 and L is the Cholesky factor of the computed D_cᵀ E.
         L is None when the factorisation fails.
 
@@ -639,13 +647,13 @@ class ContactTerms:
         """
         self._check_task()
         me = self.actuated_task_map.T @ self.consistent_task_map
-        me += me.T
-        me *= 0.5
-        if self._held_exactly:
-            try:
+        if self._pinv_fast:  # (set by consistent_task_map above)
+            try:  # (potrf reads one triangle: no symmetrisation needed)
                 return linalg.cholesky_lower(me), 1.0, None
             except linalg.NotPositiveDefinite:  # pragma: no cover - D_cᵀE = Λ_t⁻¹ ≻ 0 here
                 pass
+        me += me.T
+        me *= 0.5
         r_c = self._task_qr[0]
         a = linalg.tri_solve(r_c, me, lower=False, trans=True)
         n = linalg.tri_solve(r_c, a.T, lower=False, trans=True)
@@ -656,12 +664,6 @@ class ContactTerms:
         except linalg.NotPositiveDefinite:
             return None, 0.0, n
         return r_c.T @ ln, linalg.triangular_rcond(ln, lower=True), n
-
-    @property
-    def _held_exactly(self) -> bool:
-        """``_pinv`` took the Woodbury path: B̃ has full row rank (cond(B̃) ≲ 1e4)."""
-        self._pinv  # noqa: B018  (sets _pinv_fast)
-        return self._pinv_fast
 
     @property
     def holding_torques(self) -> np.ndarray:
