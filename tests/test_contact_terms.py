@@ -438,3 +438,28 @@ def test_constrained_inverse_inertia_times_equals_the_matrix():
     # the held soles do not move: J_c A_c⁻¹ = 0
     moved = ct.contact_jacobian @ ct.constrained_inverse_inertia_times(x)
     assert np.abs(moved).max() < 1e-12 * np.abs(x).max()
+
+
+def test_contact_on_a_world_fixed_frame_is_refused():
+    """A contact frame whose parent joint is the universe (the ``universe`` frame, a fixed base's
+    base link) is refused with the plant's message, not taken as redundant contacts (the QP used to
+    accept it and return zero torques flagged as a solver error at every step)."""
+    from wbc.contact_controllers import make_contact_controllers
+    from wbc.contact_qp import ContactQPController
+
+    robot = load_humanoid()
+    q, task = crouched(robot), wbc.Task("right_palm", "linear")
+    bad = (FEET[0], Contact("universe"))
+    with pytest.raises(wbc.exceptions.InvalidInputError, match="fixed to the world"):
+        compute_contact_terms(robot, q, task, bad)
+    with pytest.raises(wbc.exceptions.InvalidInputError, match="fixed to the world"):
+        contact_ideal_torques(robot, q, task, bad, np.zeros(3))
+    with pytest.raises(wbc.exceptions.InvalidInputError, match="fixed to the world"):
+        ContactQPController(robot, task, bad)
+    with pytest.raises(wbc.exceptions.InvalidInputError, match="fixed to the world"):
+        make_contact_controllers(["ideal"], robot, task, bad)
+    fixed = wbc.Robot.from_urdf(robot_spec("fixed_arm").urdf)
+    base = next(f.name for f in fixed.model.frames if f.parentJoint == 0 and f.name != "universe")
+    with pytest.raises(wbc.exceptions.InvalidInputError, match="fixed to the world"):
+        compute_contact_terms(fixed, pin.neutral(fixed.model), wbc.Task(fixed.frame_names[-1], "linear"),
+                              Contact(base, "grasp"))

@@ -92,6 +92,9 @@ class ContactController(Controller):
         self.contacts = as_contacts(contacts)
         if not self.contacts:
             raise InvalidInputError("a contact controller needs at least one contact")
+        from .contact_terms import contact_frame_ids
+
+        contact_frame_ids(robot, self.contacts)  # unknown or world-fixed frames raise now
         self.null_stiffness = float(null_stiffness)
         if not np.isfinite(self.null_stiffness) or self.null_stiffness < 0:
             raise InvalidInputError(f"null_stiffness must be >= 0 (1/s²), got {null_stiffness!r}")

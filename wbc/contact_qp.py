@@ -113,7 +113,13 @@ import numpy as np
 from . import linalg
 from . import solution as _st
 from .contact_mappings import force_torques
-from .contact_terms import ContactTerms, RedundantContactsError, TaskBlockedError, compute_contact_terms
+from .contact_terms import (
+    ContactTerms,
+    RedundantContactsError,
+    TaskBlockedError,
+    compute_contact_terms,
+    contact_frame_ids,
+)
 from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
 from .exceptions import InvalidInputError, RankDeficientError
 from .robot import Robot, parse_torque_limits
@@ -296,8 +302,7 @@ class ContactQPController:
         robot.frame_id(task.frame)
         self.robot, self.task = robot, task
         self.contacts = as_contacts(contacts)
-        for c in self.contacts:
-            robot.frame_id(c.frame)
+        contact_frame_ids(robot, self.contacts)  # unknown or world-fixed frames raise
         self._limits = None
         if torque_limits is not None:
             self._limits = parse_torque_limits(torque_limits, robot.num_actuated)

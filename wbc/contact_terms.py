@@ -142,6 +142,25 @@ class TaskBlockedError(RankDeficientError):
         )
 
 
+def contact_frame_ids(robot: Robot, contacts: Iterable[Contact]) -> tuple[int, ...]:
+    """Frame ids of the contact frames of ``robot``.
+
+    Raises:
+        UnknownFrameError: a contact frame that is not in the model.
+        InvalidInputError: a frame fixed to the world (its parent joint is the universe: the
+            ``universe`` frame, or the base link of a fixed-base robot), which no force can act on.
+    """
+    model = robot.model
+    out = []
+    for c in contacts:
+        fid = robot.frame_id(c.frame)
+        if model.frames[fid].parentJoint == 0:
+            raise InvalidInputError(f"contact frame {c.frame!r} is fixed to the world (its parent "
+                                    "joint is the universe): it cannot be held by the environment")
+        out.append(fid)
+    return tuple(out)
+
+
 class ContactTerms:
     """Contact-consistent dynamics terms at one state (see the module doc for the equations).
 
@@ -164,7 +183,7 @@ class ContactTerms:
         """n_c, the size of the stacked contact force."""
         robot = self.robot
         self._frame_ids = frame_ids if frame_ids is not None else \
-            tuple(robot.frame_id(c.frame) for c in contacts)
+            contact_frame_ids(robot, contacts)
         # passive coordinates first (a floating base) or none (a fixed base): L⁻¹Sᵀ = [0; L_M⁻¹]
         self._fast = bool(robot._contiguous or robot.passive_dofs.size == 0)
         self._nb = int(robot.passive_dofs.size)
@@ -726,6 +745,7 @@ def compute_contact_terms(
     Raises:
         InvalidInputError: bad q, v, contacts, or ``terms`` for another robot, task or state.
         UnknownFrameError: a contact frame or the task frame is not in the model.
+        InvalidInputError: (also) a contact frame fixed to the world.
         RedundantContactsError: J_c is not of full row rank (a RankDeficientError).
     """
     if not isinstance(robot, Robot):
@@ -734,7 +754,7 @@ def compute_contact_terms(
     if ids is None or ids[0] is not contacts or type(contacts) is not tuple:
         given = contacts
         contacts = as_contacts(contacts)
-        ids = (given, contacts, tuple(robot.frame_id(c.frame) for c in contacts))  # UnknownFrameError
+        ids = (given, contacts, contact_frame_ids(robot, contacts))  # UnknownFrameError
         robot._contact_frame_ids = ids
     contacts, frame_ids = ids[1], ids[2]
     if terms is None:
