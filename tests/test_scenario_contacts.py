@@ -187,3 +187,13 @@ def test_the_braced_satellite_grasp_holds_the_base_while_the_right_arm_pushes():
     for _ in range(1000):
         qf, vf = free.step(qf, vf, tau)
     assert plant.constraint_error(qf)[0] > 1e-3
+
+
+def test_a_task_the_contacts_hold_still_is_refused_by_prepare():
+    """The task frame on a held body: refused before a run starts (was: an empty recording and a
+    TaskBlockedError from the ideal controller at the first step)."""
+    sc = _parse('[task]\nframe = "right_palm"\naxes = "linear"\n' + FEET.replace(
+        'frame = "right_sole"', 'frame = "right_palm"'))
+    with pytest.raises(ScenarioError, match="task.frame 'right_palm'.*hold some task direction") as info:
+        prepare(sc)
+    assert info.value.key == "task.frame"

@@ -752,12 +752,18 @@ def prepare(scenario: Scenario, seed: int = 0) -> RunSetup:
     if scenario.contacts:
         from .contact_controllers import make_contact_controllers
         from .contact_plant import build_contact_plant, contact_initial_state
+        from .contact_terms import TaskBlockedError, compute_contact_terms
 
-        q0, _ = contact_initial_state(robot, scenario, seed)
+        q0, v0 = contact_initial_state(robot, scenario, seed)
         make_contact_controllers(scenario.controllers, robot, task, scenario.contacts,
                                  null_damping=scenario.null_damping,
                                  null_stiffness=scenario.null_stiffness, posture=q0)
         build_contact_plant(robot, scenario, q0)
+        try:  # a task the contacts hold still: refused here, not at the first step of the run
+            compute_contact_terms(robot, q0, task, scenario.contacts, v0)._check_task()
+        except TaskBlockedError as exc:
+            raise ScenarioError(f"task.frame {task.frame!r} with these contacts: {exc}",
+                                path=scenario.source, key="task.frame") from None
         return RunSetup(scenario, robot, task, seed)
     if scenario.null_stiffness:
         raise ScenarioError("null_stiffness (the posture spring) is used only with [[contacts]]; "
