@@ -126,3 +126,47 @@ def test_posture_torques_are_the_best_contact_consistent_posture_acceleration(st
     assert best < cost(np.zeros(robot.num_actuated))
     for _ in range(20):
         assert best <= cost(tau0 + rng.normal(scale=1.0, size=robot.num_actuated)) + 1e-9 * best
+
+
+def test_task_held_by_the_contacts_falls_back_to_holding(standing):
+    """A task frame the contacts hold still has no task force: the ideal controller holds the
+    robot (flagged) instead of raising in the middle of a run."""
+    sc, robot, task, q, v = standing
+    from wbc.contacts import Contact
+    from wbc.task import Task
+
+    held = Task("left_sole", "linear")
+    ctrl = make_contact_controllers(["ideal"], robot, held, sc.contacts)["ideal"]
+    cmd = ctrl.command(TaskTerms(robot, q, held, v), v, np.array([1.0, 0.0, 0.0]))
+    assert cmd.damped and "blocked" in cmd.status
+    np.testing.assert_allclose(cmd.tau, ctrl.shared(TaskTerms(robot, q, held, v)).holding_torques)
+    with pytest.raises(InvalidInputError, match="friction_sides"):
+        Contact("left_sole", friction_sides=10**8)
+
+
+def test_interrupted_run_counts_only_the_recorded_steps(standing):
+    """Ctrl-C while a step is being written: the summary's step count is that of the file."""
+    from wbc.simulation import RunInterrupted, prepare, simulate
+
+    sc = standing[0].with_duration(0.05)
+
+    class StopAt:
+        def __init__(self, n):
+            self.n, self.written = n, 0
+
+        def begin_run(self, run, **kw):
+            pass
+
+        def write_step(self, run, t, **kw):
+            if self.written == self.n:
+                raise KeyboardInterrupt
+            self.written += 1
+
+        def end_run(self, run, summary, **kw):
+            self.summary = summary
+
+    rec = StopAt(17)
+    with pytest.raises(RunInterrupted) as info:
+        simulate(prepare(sc), "qp", recorder=rec)
+    assert info.value.metrics.steps == rec.written == 17
+    assert rec.summary["steps"] == "17"

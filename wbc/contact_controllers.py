@@ -139,7 +139,8 @@ class ContactController(Controller):
         force = ct.produced_force(applied - ct.holding_torques)
         violation = 0.0
         if self._cone is not None:
-            violation = max(0.0, float((self._cone[1] - self._cone[0] @ lam).max()))
+            gap = float((self._cone[1] - self._cone[0] @ lam).max())
+            violation = max(0.0, gap) if gap == gap else float("nan")  # NaN λ: unknown
         return ContactCommand(self.name, tau, applied, force, hit, solve_time=elapsed,
                               contact_forces=lam, cone_violation=violation,
                               holding_residual=float(ct.holding_residual), **extra)
@@ -158,6 +159,7 @@ class ContactIdealController(ContactController):
 
     def _contact_torques(self, ct, terms, v, force):
         from .contact_mappings import contact_ideal_torques
+        from .contact_terms import TaskBlockedError
 
         tau0 = self.tau0(terms, v)
         try:
@@ -165,8 +167,13 @@ class ContactIdealController(ContactController):
                                         v=v, terms=ct)
             return tau, {}
         except RankDeficientError as exc:
-            tau = contact_ideal_torques(self.robot, terms.q, self.task, self.contacts, force, tau0,
-                                        v=v, damping=FALLBACK_DAMPING, terms=ct)
+            try:
+                tau = contact_ideal_torques(self.robot, terms.q, self.task, self.contacts, force, tau0,
+                                            v=v, damping=FALLBACK_DAMPING, terms=ct)
+            except TaskBlockedError:
+                # the contacts hold the task frame still: no torque produces a task force; hold
+                return np.array(ct.holding_torques, dtype=float), {
+                    "damped": True, "status": "task blocked by the contacts: holding torques only"}
             return tau, {"damped": True, "status": f"damped: rank {exc.rank} < {exc.required}"}
 
 

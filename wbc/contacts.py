@@ -40,6 +40,9 @@ from .validation import as_positive, short_repr
 KINDS = ("point", "surface", "grasp")
 """Valid values of :attr:`Contact.kind`."""
 
+MAX_FRICTION_SIDES = 64
+"""Most faces of a friction pyramid (64 faces: within 0.12 % of the true cone)."""
+
 DEFAULT_FRICTION = 0.7
 """Friction coefficient μ used when none is given (rubber sole on a hard floor)."""
 
@@ -83,9 +86,10 @@ class Contact:
                            as_positive(self.min_normal_force, "contact min_normal_force",
                                        allow_zero=True))
         sides = self.friction_sides
-        if isinstance(sides, bool) or not isinstance(sides, (int, np.integer)) or sides < 3:
-            raise InvalidInputError(f"contact friction_sides must be an integer >= 3, got "
-                                    f"{short_repr(sides)}")
+        if (isinstance(sides, bool) or not isinstance(sides, (int, np.integer)) or sides < 3
+                or sides > MAX_FRICTION_SIDES):
+            raise InvalidInputError(f"contact friction_sides must be an integer in "
+                                    f"3..{MAX_FRICTION_SIDES}, got {short_repr(sides)}")
         object.__setattr__(self, "friction_sides", int(sides))
 
     @property

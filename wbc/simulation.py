@@ -866,13 +866,10 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
                     error = float(np.linalg.norm((target - p)[lin]))
                 else:
                     error = float(np.linalg.norm(pin.log3(ref.r0 @ rot.T)))
-            acc.add(i, error, commands, fd)
             tau_full = np.zeros(nv)
             tau_full[act] = drive.tau_applied
             # the plant first: with contacts its forces at (q, v, τ) are recorded with this step
             q_next, v_next = plant.step(q, v, tau_full)
-            if contacts:
-                acc.add_contacts(plant, commands, q, z0)
             if rec is not None:
                 ps = plant_sample
                 ps.time_s, ps.q, ps.v, ps.ee_position, ps.target_position = t, q, v, p, target
@@ -891,6 +888,10 @@ def simulate(setup: RunSetup, driver: str, *, recorder=None, run_name: str | Non
                 rec.write_step(run, t, plant=ps, links=links(q), joint_positions=q[jq],
                                joint_velocities=v[jv], joint_efforts=tau_full[jv],
                                controllers=samples)
+            # counted once written: a run stopped by Ctrl-C sums exactly the recorded steps
+            acc.add(i, error, commands, fd)
+            if contacts:
+                acc.add_contacts(plant, commands, q, z0)
             q, v = q_next, v_next
             # one dot product each; the exact test only when it fails (overflow of a finite state)
             if not math.isfinite(q @ q + v @ v) and not (np.isfinite(q).all()
