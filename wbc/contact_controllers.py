@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import linalg
-from .contacts import Contact, as_contacts, cone_row_scale, stacked_cone
+from .contacts import as_contacts, cone_row_scale, stacked_cone
 from .controllers import Command, Controller
 from .exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
 from .robot import Robot
@@ -64,30 +64,11 @@ class ContactCommand(Command):
     holding_residual: float = 0.0
 
 
-class _SharedContactTerms:
-    """The contact terms of the last state, shared by every controller of one run."""
-
-    def __init__(self, robot: Robot, task: Task, contacts: tuple[Contact, ...]):
-        self.robot, self.task, self.contacts = robot, task, contacts
-        self._last: tuple[TaskTerms, object] | None = None
-
-    def __call__(self, terms: TaskTerms):
-        last = self._last
-        if last is not None and last[0] is terms:
-            return last[1]
-        from .contact_terms import compute_contact_terms
-
-        ct = compute_contact_terms(self.robot, terms.q, self.task, self.contacts, terms.v, terms=terms)
-        self._last = (terms, ct)
-        return ct
-
-
 class ContactController(Controller):
     """Base of the contact-aware controllers: shared contact terms, posture, contact forces."""
 
     def __init__(self, robot: Robot, task: Task, contacts, null_damping: float = 0.0, *,
-                 null_stiffness: float = 0.0, posture: np.ndarray | None = None,
-                 shared: _SharedContactTerms | None = None):
+                 null_stiffness: float = 0.0, posture: np.ndarray | None = None):
         super().__init__(robot, task, null_damping)
         self.contacts = as_contacts(contacts)
         if not self.contacts:
@@ -101,11 +82,17 @@ class ContactController(Controller):
         self.posture = None if posture is None else robot.check_configuration(posture)
         if self.null_stiffness > 0 and self.posture is None:
             raise InvalidInputError("null_stiffness > 0 needs the posture (configuration) to return to")
-        self.shared = shared or _SharedContactTerms(robot, task, self.contacts)
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         # rows in N: violation = max(0, max((b − C λ) · scale))
         self._cone = (cmat * scale[:, None], lower * scale) if cmat.shape[0] else None
+
+    def shared(self, terms: TaskTerms):
+        """The contact terms at the state of ``terms``: :func:`wbc.contact_terms.compute_contact_terms`
+        keeps the last ones on the robot, so every controller of a step gets the same object."""
+        from .contact_terms import compute_contact_terms
+
+        return compute_contact_terms(self.robot, terms.q, self.task, self.contacts, terms.v, terms=terms)
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
@@ -216,14 +203,13 @@ def generalized_transpose_with_contacts_error(contacts) -> UndefinedMappingError
 def make_contact_controllers(names, robot: Robot, task: Task, contacts, *, null_damping: float = 0.0,
                              null_stiffness: float = 0.0, posture: np.ndarray | None = None
                              ) -> dict[str, ContactController]:
-    """Build the named contact-aware controllers, sharing one contact-terms cache.
+    """Build the named contact-aware controllers (they share the contact terms of each step).
 
     Raises:
         UndefinedMappingError: ``generalized_transpose`` was asked for.
         InvalidInputError: an unknown controller name.
     """
     contacts = as_contacts(contacts)
-    shared = _SharedContactTerms(robot, task, contacts)
     out: dict[str, ContactController] = {}
     for name in names:
         if name == "generalized_transpose":
@@ -234,5 +220,5 @@ def make_contact_controllers(names, robot: Robot, task: Task, contacts, *, null_
             raise InvalidInputError(f"unknown controller {name!r}; valid with contacts: "
                                     f"{', '.join(CONTACT_CONTROLLERS)}") from None
         out[name] = cls(robot, task, contacts, null_damping, null_stiffness=null_stiffness,
-                        posture=posture, shared=shared)
+                        posture=posture)
     return out

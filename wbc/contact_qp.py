@@ -122,6 +122,7 @@ from .contact_terms import (
 )
 from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
 from .exceptions import InvalidInputError, RankDeficientError
+from .qp import _scale_into, _vector, limit_thresholds
 from .robot import Robot, parse_torque_limits
 from .task import Task
 from .terms import DEFAULT_RCOND
@@ -646,7 +647,7 @@ class ContactQPController:
             margin, active_cones = float("inf"), np.zeros(0, dtype=int)
         hits = self._limit_hits
         if hits is None or hits[0] is not lower or hits[1] is not upper:
-            hits = self._limit_hits = (lower, upper, *_limit_thresholds(lower, upper))
+            hits = self._limit_hits = (lower, upper, *limit_thresholds(lower, upper))
         active = ((tau <= hits[2]) | (tau >= hits[3])).nonzero()[0]
         residual = float(ct.holding_residual)
         if self.hold and residual > HOLD_FLAG * max(ct.unheld_acceleration_norm, 1e-300):
@@ -792,41 +793,6 @@ def _kkt(H, g, lh, x_free, A, b):
     kkt[k:, :k] = A
     sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b)), rcond=1e-14)
     return sol[:k], sol[k:]
-
-
-def _limit_thresholds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi): a torque at or beyond them counts as at its limit (1e-9 relative)."""
-    fin_l, fin_u = np.isfinite(lower), np.isfinite(upper)
-    lo = np.where(fin_l, lower + 1e-9 * np.maximum(1.0, np.where(fin_l, -lower, 0.0)), -np.inf)
-    hi = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)), np.inf)
-    return lo, hi
-
-
-def _scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """α τ with the largest α ∈ [0, 1] within [lower, upper] (lower ≤ 0 ≤ upper)."""
-    tau = np.where(np.isfinite(tau), tau, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(tau > 0, upper / tau, np.where(tau < 0, lower / tau, np.inf))
-    alpha = min(1.0, float(np.min(ratio, initial=np.inf)))
-    return np.minimum(np.maximum(alpha * tau, lower), upper)
-
-
-def _vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
-    """``value`` as a float vector of length ``size`` and the indices of its non-finite entries.
-
-    Raises:
-        InvalidInputError: not numeric or the wrong shape (a programming error).
-    """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise InvalidInputError(f"{what} must be a numeric vector of length {size}: {exc}") from exc
-    if arr.ndim == 0 and size == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (size,):
-        raise InvalidInputError(f"{what} must have shape ({size},), got shape {arr.shape}")
-    finite = np.isfinite(arr)
-    return (arr, []) if finite.all() else (arr, np.flatnonzero(~finite).tolist())
 
 
 def _bad_message(bad) -> str:

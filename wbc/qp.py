@@ -1055,10 +1055,7 @@ class _Limits:
         self.xtol = xtol = 1e-10 * (span if span > 0.0 else 1.0)
         self.lbt, self.ubt = lower - xtol, upper + xtol
         # at a limit: within 1e-9 relative (``Solution.active_limits``)
-        self.lo_at = np.where(fin_l, lower + 1e-9 * np.maximum(1.0, np.where(fin_l, -lower, 0.0)),
-                              -np.inf)
-        self.hi_at = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)),
-                              np.inf)
+        self.lo_at, self.hi_at = limit_thresholds(lower, upper)
         # a Γ₀ beyond this is absurd (ABSURD_RATIO times the largest finite limit, at least 1)
         self.absurd = ABSURD_RATIO * max(float(mags.max()) if mags.size else 0.0, 1.0)
         self.absurd2 = self.absurd * self.absurd
@@ -1650,6 +1647,15 @@ def _vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
     if finite.all():
         return arr, []
     return arr, np.flatnonzero(~finite).tolist()
+
+
+def limit_thresholds(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): a torque at or beyond them counts as at its limit (1e-9 relative; ±inf for an
+    infinite limit, which is never hit)."""
+    fin_l, fin_u = np.isfinite(lower), np.isfinite(upper)
+    lo = np.where(fin_l, lower + 1e-9 * np.maximum(1.0, np.where(fin_l, -lower, 0.0)), -np.inf)
+    hi = np.where(fin_u, upper - 1e-9 * np.maximum(1.0, np.where(fin_u, upper, 0.0)), np.inf)
+    return lo, hi
 
 
 def _scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

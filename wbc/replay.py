@@ -154,8 +154,23 @@ class ControllerSeries:
         return controller_color(self.controller)
 
 
+class _DrivenRun:
+    """Colour and legend label of a series that belongs to a run (``run``, ``driver``)."""
+
+    run: str
+    driver: str
+
+    @property
+    def color(self) -> tuple[int, int, int]:
+        return controller_color(self.driver)
+
+    @property
+    def label(self) -> str:
+        return self.run if self.run == self.driver else f"{self.run} (driven by {self.driver})"
+
+
 @dataclass
-class RunSeries:
+class RunSeries(_DrivenRun):
     """The plant of one run; ``driver`` is the controller whose torques drove it."""
 
     run: str
@@ -169,17 +184,9 @@ class RunSeries:
     force_desired: np.ndarray  # the driver's (N, m)
     force: np.ndarray
 
-    @property
-    def color(self) -> tuple[int, int, int]:
-        return controller_color(self.driver)
-
-    @property
-    def label(self) -> str:
-        return self.run if self.run == self.driver else f"{self.run} (driven by {self.driver})"
-
 
 @dataclass
-class ContactSeries:
+class ContactSeries(_DrivenRun):
     """One contact of one run: the simulator's contact force λ at the frame ``contact``
     (its frame's axes, normal +z), as the normal force and the friction ratio."""
 
@@ -191,14 +198,6 @@ class ContactSeries:
     time: np.ndarray
     normal: np.ndarray  # f_n = λ_z, N
     friction_ratio: np.ndarray  # ‖(λ_x, λ_y)‖ / f_n; NaN where f_n <= 0
-
-    @property
-    def color(self) -> tuple[int, int, int]:
-        return controller_color(self.driver)
-
-    @property
-    def label(self) -> str:
-        return self.run if self.run == self.driver else f"{self.run} (driven by {self.driver})"
 
 
 def contact_components(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
