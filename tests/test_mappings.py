@@ -298,7 +298,7 @@ def test_terms_are_shared_between_mappings_at_the_same_state():
     wbc.ideal_torques(robot, q, task, [1.0, 0.0, 0.0])
     wbc.generalized_transpose_torques(robot, q, task, [1.0, 0.0, 0.0])
     assert wbc.compute_terms(robot, q.copy(), task) is first
-    assert "_c_full" in first.__dict__ and "generalized_jacobian" in first.__dict__
+    assert "_gram" in first.__dict__ and "generalized_jacobian" in first.__dict__
     q2 = q.copy()
     q2[-1] += 0.1
     assert wbc.compute_terms(robot, q2, task) is not first

@@ -20,7 +20,7 @@ from .linalg import count_nonzero
 from .mappings import _ideal_exact, generalized_transpose_torques, ideal_from_terms
 from .robot import Robot
 from .task import Task
-from .terms import DEFAULT_RCOND, TaskTerms
+from .terms import DEFAULT_RCOND, TaskTerms, _fused
 
 _clock = time.perf_counter
 _count = count_nonzero  # the C function (np.count_nonzero's wrapper costs ~0.5 µs)
@@ -81,6 +81,9 @@ class Controller:
             tol_l = 1e-9 * np.maximum(1.0, np.abs(self.lower))
             self._upper_hit = np.where(np.isfinite(self.upper), self.upper - tol_u, np.inf)
             self._lower_hit = np.where(np.isfinite(self.lower), self.lower + tol_l, -np.inf)
+        # the saturation of the compiled fast path (wbc._fused), None on the pure-Python path
+        self._limits = None if _fused is None or self.lower.size != robot.num_actuated else \
+            _fused.Limits(self.lower, self.upper, self._lower_hit, self._upper_hit)
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
         """Null-space torque Γ₀ = −d · M v_a, None when d = 0.
@@ -140,11 +143,15 @@ class Controller:
                 return (lg, -nd * terms.actuated_momentum) if own else None
             robot = self.robot
             m = cache.get("actuated_inertia")
+            fused = cache.get("_fused")
             if m is not None:
                 mva = m @ v[robot._index_a]
+            elif fused is not None and type(v) is np.ndarray and v.dtype == _F64 \
+                    and v.shape == robot._v_shape:
+                mva = fused.inertia_times(v[robot._index_a])
             else:
                 nb = robot._nb
-                lm = cache["cholesky"][nb:, nb:]
+                lm = terms.cholesky[nb:, nb:]
                 mva = lm @ (lm.T @ v[robot._index_a])
             if own:  # the state's own velocity: shared by the controllers at this state
                 cache["actuated_momentum"] = mva
@@ -154,6 +161,13 @@ class Controller:
                 solver_status: str, saturation: bool = True) -> Command:
         """The end of :meth:`command` for the fast paths: saturation, the produced force (as
         ``terms.produced_force``), the :class:`Command`."""
+        fused = terms.__dict__.get("_fused")
+        if fused is not None and self._limits is not None:  # one compiled call
+            applied, force, hit = fused.finish(tau, self._limits, saturation)
+            if force is None:
+                force = terms.produced_force(applied)
+            return Command(self.name, tau, applied, force, hit, status, 0, elapsed, False, False,
+                           solver_status)
         if saturation:
             over = tau >= self._upper_hit
             over |= tau <= self._lower_hit

@@ -187,7 +187,13 @@ def _ideal_exact(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarr
 
     The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and Dᵀ L_M⁻¹ = Y_aᵀ, so
     L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
+
+    One compiled call (:meth:`wbc._fused.FusedCore.ideal`) when the terms come from the compiled
+    core and ``lg`` is its factor of G.
     """
+    fused = t.__dict__.get("_fused")
+    if fused is not None and lg is fused.gram_factor:
+        return fused.ideal(force, tau0)
     # (ndarray.dot: the same products as @, bit for bit, without the matmul dispatch)
     xdd = t.inverse_task_inertia.dot(force)  # desired task acceleration Λ⁻¹ F
     if tau0 is not None:

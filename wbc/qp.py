@@ -135,7 +135,7 @@ from .mappings import _ideal_exact
 from .robot import Robot, parse_torque_limits
 from .solution import Solution
 from .task import Task
-from .terms import DEFAULT_RCOND, TaskTerms, compute_terms
+from .terms import DEFAULT_RCOND, TaskTerms, _fused, compute_terms
 
 _F64 = np.dtype(np.float64)
 
@@ -557,12 +557,17 @@ class QPController:
                                  or tau0.shape != (k,) or not tau0.dot(tau0) <= lim.absurd2):
             return None  # (also a non-finite Γ₀: the comparison is False)
         tau = _ideal_exact(terms, lg, force, tau0)
-        if not isfinite(tau.dot(tau)):
-            return None
-        near = tau >= lim.hi_at
-        near |= tau <= lim.lo_at
-        if _count_nonzero(near):  # at or beyond a limit: solve() decides
-            return None
+        fused = terms.__dict__.get("_fused")
+        if fused is not None and lim.fused is not None:  # finite and strictly within, compiled
+            if not fused.within(tau, lim.fused):
+                return None
+        else:
+            if not isfinite(tau.dot(tau)):
+                return None
+            near = tau >= lim.hi_at
+            near |= tau <= lim.lo_at
+            if _count_nonzero(near):  # at or beyond a limit: solve() decides
+                return None
         self._side = None
         self._as = None
         return tau
@@ -1042,7 +1047,7 @@ class _Limits:
     """Tolerances of the active-set method and of ``active_limits`` for one pair of limits."""
 
     __slots__ = ("lower", "upper", "key", "finite", "xtol", "lbt", "ubt", "lo_at", "hi_at", "absurd",
-                 "absurd2")
+                 "absurd2", "fused")
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray):
         self.lower, self.upper = lower, upper
@@ -1059,6 +1064,9 @@ class _Limits:
         # a Γ₀ beyond this is absurd (ABSURD_RATIO times the largest finite limit, at least 1)
         self.absurd = ABSURD_RATIO * max(float(mags.max()) if mags.size else 0.0, 1.0)
         self.absurd2 = self.absurd * self.absurd
+        # the thresholds for the compiled fast path (wbc._fused), None on the pure-Python path
+        self.fused = None if _fused is None else \
+            _fused.Limits(lower, upper, self.lo_at, self.hi_at)
 
     def at_limits(self, tau: np.ndarray) -> np.ndarray:
         """Indices where tau is at its lower or upper limit (to 1e-9 relative)."""

@@ -29,10 +29,16 @@ three small factorisations (raw LAPACK, :mod:`wbc.linalg`):
 
 The terms are lazily evaluated (``functools.cached_property``): a mapping pays only for what it
 uses, and a second mapping at the same state reuses what the first computed.
+
+The three factorisations and the mappings on them run in compiled code (:mod:`wbc._fused`, Cython
+over SciPy's BLAS/LAPACK) where the extension is built (``COMPILED``); otherwise, or with the
+environment variable ``WBC_PURE_PYTHON=1``, the same quantities come from the NumPy/LAPACK code of
+this module. Both give the same terms to rounding (tests/test_fused.py).
 """
 
 from __future__ import annotations
 
+import os
 from math import isfinite
 
 import numpy as np
@@ -47,6 +53,15 @@ from . import linalg
 from .exceptions import ModelError, RankDeficientError, UndefinedMappingError
 from .robot import Robot
 from .task import Task
+
+try:
+    from . import _fused
+except ImportError:  # the extension did not build: the pure-Python path
+    _fused = None
+if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0"):
+    _fused = None
+COMPILED = _fused is not None
+"""True when the per-step core runs in the compiled extension :mod:`wbc._fused`."""
 
 DEFAULT_RCOND = 1e-7
 """Reciprocal condition number of X (in its mass-normalised form D) below which X = J̄ᵀSᵀ counts as
@@ -130,19 +145,24 @@ class TaskTerms:
         """World placement of the task frame at q."""
         # a floating base (passive coordinates first) or a fixed base: everything is read off
         # one Cholesky factor of A
-        self._fast = robot._fast_terms
+        self._fast = fast = robot._fast_terms
+        # the core in compiled code (Y, Λ⁻¹, Ĵᵀ, G and their factors; the dense Cholesky factor
+        # of A and what is read off it, on demand)
+        self._compiled = fast and robot._dof_tree is not None and self.jacobian.shape[0] <= 6
 
     def _core(self) -> None:
         """The terms every controller needs, at once (a floating or fixed base): L, C = L⁻¹Jᵀ,
         Y = A⁻¹Jᵀ = L⁻ᵀC, D = C_a, Λ⁻¹ = CᵀC, G = DᵀD and its factor, Ĵᵀ = L_M D."""
+        if self._compiled:  # one compiled call (wbc._fused): no dense factor of A
+            robot = self.robot
+            if _fused.core(self._a_upper, self.jacobian, robot._dof_tree, robot._nb,
+                           self.__dict__, DEFAULT_RCOND):
+                raise _not_positive_definite()
+            return
         # (LAPACK wrappers called with positional arguments: keywords cost ~0.2 µs a call)
         L, info = _potrf(self._a_upper.T, 1, 1)  # lower=1, clean=1
         if info != 0:
-            raise ModelError(
-                "the joint-space inertia matrix is not positive definite at this configuration: "
-                "some joint moves no mass or inertia (give every moving link positive mass and "
-                "rotational inertia)"
-            )
+            raise _not_positive_definite()
         c, info = _trtrs(L, self.jacobian.T, 1)  # lower=1
         y, info2 = _trtrs(L, c, 1, 1)  # lower=1, trans=1
         if info or info2:  # pragma: no cover - L has a positive diagonal
@@ -183,23 +203,19 @@ class TaskTerms:
     @cached_property
     def cholesky(self) -> np.ndarray:
         """L, lower Cholesky factor of A (A = L Lᵀ)."""
-        if self._fast:
+        if self._fast and not self._compiled:
             self._core()
             return self.__dict__["cholesky"]
         # the transposed view is Fortran-ordered and holds A's upper triangle as its lower one
         c, info = _potrf(self._a_upper.T, lower=1, clean=1)
         if info != 0:
-            raise ModelError(
-                "the joint-space inertia matrix is not positive definite at this configuration: "
-                "some joint moves no mass or inertia (give every moving link positive mass and "
-                "rotational inertia)"
-            )
+            raise _not_positive_definite()
         return c
 
     @cached_property
     def _c_full(self) -> np.ndarray:
         """C = L⁻¹ Jᵀ, nv × m, from the full Cholesky factor (passive coordinates first)."""
-        if self._fast:
+        if self._fast and not self._compiled:
             self._core()
             return self.__dict__["_c_full"]
         c, info = _trtrs(self.cholesky, self.jacobian.T, lower=1)
@@ -275,6 +291,8 @@ class TaskTerms:
     def actuated_task_map(self) -> np.ndarray:
         """D = L_M⁻¹ Ĵᵀ = L_Mᵀ (A⁻¹Jᵀ)_a, k × m: X = Λ Dᵀ R with R = L_M⁻¹, ẍ = Dᵀ R Γ."""
         if self._fast:
+            if self._compiled:  # the actuated rows of C = L⁻¹Jᵀ (L = [[L_b, 0], [Z_aᵀ, L_M]])
+                return self._c_full[self.robot._nb:]
             self._core()
             return self.__dict__["actuated_task_map"]
         elim = self._elimination
@@ -400,6 +418,12 @@ class TaskTerms:
         """F = X Γ (Eq. 23), by a solve with Λ⁻¹; at a singularity of J itself (Λ does not exist)
         the force by the pseudo-inverse, F = (J A⁻¹ Jᵀ)⁺ (A⁻¹Jᵀ)_aᵀ Γ: the least-norm force that
         explains the task acceleration the torques cause."""
+        fused = self.__dict__.get("_fused")
+        if fused is not None and type(tau) is np.ndarray and tau.dtype == _F64 \
+                and tau.shape == (fused.k,):
+            f = fused.produced_force(tau)
+            if f is not None:
+                return f
         factor = self._lambda_inv_factor
         xdd = self._ya.T.dot(tau)  # (the same product as @, bit for bit, and faster)
         if factor is not None:
@@ -510,7 +534,14 @@ class TaskTerms:
         m = self.__dict__.get("actuated_inertia")
         if m is not None:
             return m @ v_a
-        if self._fast:  # the trailing block of L, as a view
+        if self._fast:  # the trailing block of L, as a view (or the compiled product)
+            cache = self.__dict__
+            if "_gram" not in cache:
+                self._core()
+            fused = cache.get("_fused")
+            if fused is not None and type(v_a) is np.ndarray and v_a.dtype == _F64 \
+                    and v_a.shape == (fused.k,):
+                return fused.inertia_times(v_a)
             nb = self.robot.passive_dofs.size
             lm = self.cholesky[nb:, nb:]
         else:
@@ -526,6 +557,14 @@ class TaskTerms:
     def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
         """A⁻¹ rhs through the Cholesky factor."""
         return linalg.cho_solve(self.cholesky, rhs)
+
+
+def _not_positive_definite() -> ModelError:
+    return ModelError(
+        "the joint-space inertia matrix is not positive definite at this configuration: "
+        "some joint moves no mass or inertia (give every moving link positive mass and "
+        "rotational inertia)"
+    )
 
 
 def _cond(s: np.ndarray, m: int | None = None) -> float:

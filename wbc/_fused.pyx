@@ -1,0 +1,678 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: initializedcheck=False, nonecheck=False, embedsignature=True
+"""Compiled linear algebra of one control step (the compiled core of :mod:`wbc.terms`).
+
+For a robot whose passive coordinates come first (a floating base) or that has none (a fixed
+base), :func:`core` computes in one call the terms every controller needs (notation of
+:mod:`wbc.terms`): Y = A⁻¹ Jᵀ, Λ⁻¹ = J Y, Ĵᵀ = J_aᵀ − A_ab A_bb⁻¹ J_bᵀ (= (J*)ᵀ, Eq. A.8),
+G = Ĵ Y_a = Dᵀ D, and the Cholesky factors of Λ⁻¹ and G with their condition estimates. A is
+factored by the tree-sparse LTL factorization (no fill-in: the work is Σ d(i)² for coordinates of
+depth d(i), not nv³/3), so no dense factor of A is formed; the dense factor L and what is read off
+it (C = L⁻¹Jᵀ, D, L_M) are left to :mod:`wbc.terms`, which computes them on demand (the QP where
+limits bind, the contact terms).
+
+The mappings on top of these terms are methods of :class:`FusedCore`: the ideal torques in the
+form Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀) (Eq. 24–25), the produced force F = Λ Y_aᵀ Γ (Eq. 23), the
+actuated inertia times a velocity (null-space damping), the actuator saturation.
+
+The pure-Python implementation (``TaskTerms._core`` and friends) spends most of a step in the
+per-call cost of ~20 NumPy/LAPACK calls on 3–37-sized matrices; the results agree to rounding
+(tests/test_fused.py).
+
+Every function takes arrays that the Python side already validated (float64, the right shapes,
+finite where it matters); the checks here only guard memory safety (dtype, dimensions, shapes) and
+raise ``ValueError`` when violated: a programming error, not a user input error.
+"""
+
+import numpy as np
+
+cimport numpy as cnp
+from cpython.mem cimport PyMem_Free, PyMem_Malloc
+from libc.math cimport INFINITY, fabs, sqrt
+from libc.string cimport memcpy
+
+cnp.import_array()
+
+cdef enum:
+    MAX_TASK = 6  # a task is rows of a 6-D frame Jacobian
+
+
+cdef inline cnp.ndarray _fortran(Py_ssize_t rows, Py_ssize_t cols):
+    cdef cnp.npy_intp dims[2]
+    dims[0] = rows
+    dims[1] = cols
+    return cnp.PyArray_EMPTY(2, dims, cnp.NPY_DOUBLE, 1)
+
+
+cdef inline cnp.ndarray _vector(Py_ssize_t n):
+    cdef cnp.npy_intp dims[1]
+    dims[0] = n
+    return cnp.PyArray_EMPTY(1, dims, cnp.NPY_DOUBLE, 0)
+
+
+cdef inline double* _data(cnp.ndarray a):
+    return <double*> cnp.PyArray_DATA(a)
+
+
+cdef inline int _check_vector(object x, Py_ssize_t n, str what) except -1:
+    if type(x) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> x) != cnp.NPY_DOUBLE \
+            or cnp.PyArray_NDIM(<cnp.ndarray> x) != 1 or cnp.PyArray_DIM(<cnp.ndarray> x, 0) != n:
+        raise ValueError(f"{what} must be a float64 vector of size {n}")
+    return 0
+
+
+cdef inline double _at(cnp.ndarray x, Py_ssize_t i) noexcept:
+    """x[i] of a float64 vector of any stride."""
+    return (<double*> (<char*> cnp.PyArray_DATA(x) + i * cnp.PyArray_STRIDE(x, 0)))[0]
+
+
+cdef void _clean_upper(double* a, int n, int lda) noexcept:
+    """Zero the strictly upper triangle of a column-major matrix (LAPACK's ``clean`` of potrf)."""
+    cdef int i, j
+    for j in range(1, n):
+        for i in range(j):
+            a[i + j * lda] = 0.0
+
+
+cdef double _factor_rcond(const double* src, double* dst, int n, int* ok) noexcept:
+    """dst = lower Cholesky factor of the symmetric n × n ``src`` (column-major, strict upper
+    zeroed; n ≤ MAX_TASK); ok = 1 on success, 0 when ``src`` is not positive definite. Returns
+    the reciprocal 1-norm condition number of the factor, 1 / (‖L‖₁ ‖L⁻¹‖₁), computed exactly
+    from L⁻¹ (LAPACK's dtrcon estimates ‖L⁻¹‖₁ from below, so it can only be larger)."""
+    cdef double inv[MAX_TASK * MAX_TASK]
+    cdef double s, norm_l = 0.0, norm_inv = 0.0
+    cdef int i, j, p
+    if _dense_cholesky(src, n, dst, n):
+        ok[0] = 0
+        return 0.0
+    ok[0] = 1
+    for j in range(n):  # column j of L⁻¹ by forward substitution
+        s = 0.0
+        for i in range(j, n):
+            s += fabs(dst[i + j * n])
+        norm_l = max(norm_l, s)
+        for i in range(n):
+            inv[i] = 0.0
+        inv[j] = 1.0 / dst[j + j * n]
+        for i in range(j + 1, n):
+            s = 0.0
+            for p in range(j, i):
+                s -= dst[i + p * n] * inv[p]
+            inv[i] = s / dst[i + i * n]
+        s = 0.0
+        for i in range(j, n):
+            s += fabs(inv[i])
+        norm_inv = max(norm_inv, s)
+    if not (norm_l > 0.0 and norm_inv > 0.0) or norm_l * norm_inv == INFINITY:
+        return 0.0
+    return 1.0 / (norm_l * norm_inv)
+
+
+cdef class Limits:
+    """Actuator limits for :meth:`FusedCore.finish`: ``lower``/``upper`` (k; N or N·m) clip the
+    torques, ``lower_hit``/``upper_hit`` are the thresholds at which a limit counts as hit
+    (±inf for infinite limits)."""
+
+    cdef readonly cnp.ndarray lower, upper, lower_hit, upper_hit
+    cdef double* lo
+    cdef double* up
+    cdef double* lo_hit
+    cdef double* up_hit
+    cdef readonly Py_ssize_t size
+
+    def __init__(self, lower, upper, lower_hit, upper_hit):
+        arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (lower, upper, lower_hit, upper_hit)]
+        n = arrays[0].shape[0]
+        for a in arrays:
+            if a.ndim != 1 or a.shape[0] != n:
+                raise ValueError("limits must be four float64 vectors of one size")
+        self.lower, self.upper, self.lower_hit, self.upper_hit = arrays
+        self.lo, self.up = _data(self.lower), _data(self.upper)
+        self.lo_hit, self.up_hit = _data(self.lower_hit), _data(self.upper_hit)
+        self.size = n
+
+
+cdef class FusedCore:
+    """The factors of one state (see the module doc); built by :func:`core`.
+
+    The arrays are the ones stored in the terms' cache (``cholesky``, ``_c_full``, ``ainv_jt``,
+    ``_dtd``, ``inverse_task_inertia``, ``_jhat_t``, the factors); they are never written after
+    :func:`core` returns.
+    """
+
+    cdef readonly int nv, m, nb, k
+    cdef readonly bint has_gram, has_lambda
+    cdef readonly cnp.ndarray ainv_jt, dtd, lam_inv, jhat_t, lam_factor, gram_factor
+    cdef double* buffer  # owned: the pattern of A, the passive rows of A and their factor
+    cdef double* W
+    cdef readonly Tree tree
+    cdef double* Y
+    cdef double* LI
+    cdef double* JH
+    cdef double* LF
+    cdef double* LG
+    cdef double* LB
+    cdef double* AB
+
+    def __dealloc__(self):
+        PyMem_Free(self.buffer)
+
+    def ideal(self, force, tau0=None):
+        """Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀) (Eq. 24–25 with the acceleration-energy weight; the
+        form of ``wbc.mappings._ideal_exact``): k-vector, N or N·m.
+
+        Args:
+            force: desired force F (m; N or N·m), float64.
+            tau0: secondary torque Γ₀ (k) or None (zero).
+
+        Raises:
+            ValueError: G has no Cholesky factor (X rank deficient: the caller checks first), or
+                bad shapes.
+        """
+        if not self.has_gram:
+            raise ValueError("X is rank deficient: no exact ideal torques")
+        _check_vector(force, self.m, "force")
+        cdef bint with_tau0 = tau0 is not None
+        if with_tau0:
+            _check_vector(tau0, self.k, "tau0")
+        cdef int m = self.m, k = self.k, nv = self.nv, nb = self.nb, i, j, info = 0, one = 1
+        cdef double xdd[MAX_TASK]
+        cdef double s
+        cdef char lo = b'L'
+        cdef cnp.ndarray f = <cnp.ndarray> force
+        for i in range(m):
+            s = 0.0
+            for j in range(m):
+                s += self.LI[i + j * m] * _at(f, j)
+            xdd[i] = s
+        cdef cnp.ndarray t0
+        cdef const double* ya = self.Y + nb
+        if with_tau0:
+            t0 = <cnp.ndarray> tau0
+            for i in range(m):
+                s = 0.0
+                for j in range(k):
+                    s += ya[j + i * nv] * _at(t0, j)
+                xdd[i] -= s
+        _cho_solve(self.LG, m, xdd)
+        cdef cnp.ndarray tau = _vector(k)
+        cdef double* out = _data(tau)
+        for j in range(k):
+            s = 0.0
+            for i in range(m):
+                s += self.JH[j + i * k] * xdd[i]
+            out[j] = s
+        if with_tau0:
+            for j in range(k):
+                out[j] += _at(t0, j)
+        return tau
+
+    def transpose(self, force):
+        """Γ = Ĵᵀ F = (J*)ᵀ F (Eq. 8; Jᵀ F for a fixed base): k-vector, N or N·m."""
+        _check_vector(force, self.m, "force")
+        cdef int m = self.m, k = self.k, i, j
+        cdef double s
+        cdef cnp.ndarray f = <cnp.ndarray> force
+        cdef cnp.ndarray tau = _vector(k)
+        cdef double* out = _data(tau)
+        for j in range(k):
+            s = 0.0
+            for i in range(m):
+                s += self.JH[j + i * k] * _at(f, i)
+            out[j] = s
+        return tau
+
+    def task_acceleration(self, tau):
+        """ẍ = Y_aᵀ Γ (m): the task acceleration the actuated torques Γ (k) cause from rest with
+        no gravity (m/s² or rad/s²)."""
+        _check_vector(tau, self.k, "tau")
+        cdef cnp.ndarray out = _vector(self.m)
+        self._task_acceleration(<cnp.ndarray> tau, _data(out))
+        return out
+
+    cdef void _task_acceleration(self, cnp.ndarray tau, double* out) noexcept:
+        cdef int i, j, nv = self.nv, k = self.k
+        cdef const double* ya = self.Y + self.nb
+        cdef double s
+        for i in range(self.m):
+            s = 0.0
+            for j in range(k):
+                s += ya[j + i * nv] * _at(tau, j)
+            out[i] = s
+
+    def produced_force(self, tau):
+        """F = X Γ = Λ Y_aᵀ Γ (Eq. 23), by a solve with the factor of Λ⁻¹; None when Λ⁻¹ has no
+        well-conditioned factor (the caller uses the pseudo-inverse)."""
+        _check_vector(tau, self.k, "tau")
+        if not self.has_lambda:
+            return None
+        cdef cnp.ndarray out = _vector(self.m)
+        self._force(<cnp.ndarray> tau, _data(out))
+        return out
+
+    cdef void _force(self, cnp.ndarray tau, double* out) noexcept:
+        cdef int m = self.m, one = 1, info = 0
+        cdef char lo = b'L'
+        self._task_acceleration(tau, out)
+        _cho_solve(self.LF, m, out)
+
+    def inertia_times(self, v_a):
+        """M v_a (k): the actuated inertia M = Φ⁻¹ = A_aa − A_ab A_bb⁻¹ A_ba times actuated
+        velocities (or rates) v_a (k), as w = A [0; v_a] (the sparse product) and
+        M v_a = w_a − A_ab A_bb⁻¹ w_b."""
+        _check_vector(v_a, self.k, "v_a")
+        cdef int k = self.k, nv = self.nv, nb = self.nb, i, j, c, u
+        cdef cnp.ndarray vv = <cnp.ndarray> v_a
+        cdef const double* W = self.W
+        cdef const cnp.npy_intp* off = <const cnp.npy_intp*> cnp.PyArray_DATA(self.tree.offsets)
+        cdef const cnp.npy_intp* anc = <const cnp.npy_intp*> cnp.PyArray_DATA(self.tree.ancestors)
+        cdef double* w = <double*> PyMem_Malloc(2 * nv * sizeof(double))
+        if w == NULL:
+            raise MemoryError()
+        cdef double* x = w + nv
+        cdef const double* sc
+        cdef double s, xc
+        cdef cnp.ndarray out = _vector(k)
+        cdef double* o = _data(out)
+        try:
+            for i in range(nv):
+                x[i] = 0.0 if i < nb else _at(vv, i - nb)
+                w[i] = 0.0
+            for c in range(nv):
+                sc = W + off[c]
+                xc = x[c]
+                s = sc[0] * xc
+                for u in range(1, off[c + 1] - off[c]):
+                    j = <int> anc[off[c] + u]
+                    s += sc[u] * x[j]
+                    w[j] += sc[u] * xc
+                w[c] += s
+            if nb:
+                _cho_solve(self.LB, nb, w)  # w_b ← A_bb⁻¹ w_b
+            for i in range(k):
+                s = w[nb + i]
+                for j in range(nb):  # A_ab[i, j] = A[j, nb + i]
+                    s -= self.AB[j + (nb + i) * nb] * w[j]
+                o[i] = s
+        finally:
+            PyMem_Free(w)
+        return out
+
+    def finish(self, tau, Limits limits, bint saturate=True):
+        """(applied, force, hit): the torques after saturation (a new array), the force they
+        produce (Eq. 23; None without a factor of Λ⁻¹) and the indices (intp) of the limits hit.
+
+        With ``saturate=False`` the caller knows ``tau`` is strictly within the limits: applied
+        is a copy of ``tau`` and no limit is hit.
+        """
+        _check_vector(tau, self.k, "tau")
+        if limits.size != self.k:
+            raise ValueError("limits are not of the actuated size")
+        cdef int k = self.k, j, nhit = 0
+        cdef double x
+        cdef cnp.ndarray t = <cnp.ndarray> tau
+        cdef cnp.ndarray applied = _vector(k)
+        cdef double* ap = _data(applied)
+        cdef cnp.npy_intp dims[1]
+        cdef cnp.ndarray hit
+        cdef cnp.npy_intp* hp
+        for j in range(k):
+            ap[j] = _at(t, j)
+        if saturate:
+            for j in range(k):
+                x = ap[j]
+                if x >= limits.up_hit[j] or x <= limits.lo_hit[j]:
+                    nhit += 1
+        dims[0] = nhit
+        hit = cnp.PyArray_EMPTY(1, dims, cnp.NPY_INTP, 0)
+        if nhit:
+            hp = <cnp.npy_intp*> cnp.PyArray_DATA(hit)
+            nhit = 0
+            for j in range(k):
+                x = ap[j]
+                if x >= limits.up_hit[j] or x <= limits.lo_hit[j]:
+                    hp[nhit] = j
+                    nhit += 1
+                    # np.minimum(np.maximum(tau, lower), upper)
+                    if x < limits.lo[j]:
+                        x = limits.lo[j]
+                    if x > limits.up[j]:
+                        x = limits.up[j]
+                    ap[j] = x
+        if not self.has_lambda:
+            return applied, None, hit
+        cdef cnp.ndarray force = _vector(self.m)
+        self._force(applied, _data(force))
+        return applied, force, hit
+
+    def within(self, tau, Limits limits):
+        """True when every torque is strictly inside (lower_hit, upper_hit) and finite."""
+        _check_vector(tau, self.k, "tau")
+        if limits.size != self.k:
+            raise ValueError("limits are not of the actuated size")
+        cdef int j
+        cdef double x
+        cdef cnp.ndarray t = <cnp.ndarray> tau
+        for j in range(self.k):
+            x = _at(t, j)
+            if not (x < limits.up_hit[j] and x > limits.lo_hit[j]):
+                return False
+        return True
+
+
+cdef class Tree:
+    """The branch-induced sparsity of a robot's joint-space inertia A, built once per robot.
+
+    Coordinate c has the ancestors a_c = (λ(c), λ(λ(c)), …) (``parents`` = λ, Pinocchio's
+    ``data.parents_fromRow``). Row c of the factor L (A = Lᵀ L) is stored compactly as one segment
+    [L_cc, L_{c,a_c[0]}, L_{c,a_c[1]}, …] of length 1 + d(c); the segment of an ancestor i = a_c[t]
+    is [L_ii, L_{i,a_c[t+1]}, …], which lines up with the tail of c's segment, so the updates of
+    the factorization are contiguous (Featherstone, *Rigid Body Dynamics Algorithms*, §6.5).
+    """
+
+    cdef readonly int nv, size
+    cdef readonly cnp.ndarray parents, offsets, ancestors
+
+    def __init__(self, parents):
+        par = np.ascontiguousarray(parents, dtype=np.intp)
+        n = par.shape[0]
+        if par.ndim != 1 or n < 1:
+            raise ValueError("parents must be a non-empty vector")
+        for i in range(n):
+            if not -1 <= par[i] < i:
+                raise ValueError("parents: every coordinate's parent must come before it (or be -1)")
+        lists = []
+        for c in range(n):
+            anc, i = [], par[c]
+            while i >= 0:
+                anc.append(i)
+                i = par[i]
+            lists.append(anc)
+        offsets = np.zeros(n + 1, dtype=np.intp)
+        offsets[1:] = np.cumsum([1 + len(x) for x in lists])
+        ancestors = np.full(offsets[n], -1, dtype=np.intp)  # entry 0 of a segment: c itself
+        for c, anc in enumerate(lists):
+            ancestors[offsets[c]] = c
+            ancestors[offsets[c] + 1:offsets[c + 1]] = anc
+        self.nv, self.size = n, int(offsets[n])
+        self.parents, self.offsets, self.ancestors = par, offsets, ancestors
+
+
+def core(a_upper, jacobian, Tree tree, int nb, dict cache, double lambda_rcond):
+    """Factor one state and fill ``cache`` (a TaskTerms ``__dict__``) with ``ainv_jt`` (Y),
+    ``_ya``, ``_jhat_t`` (Ĵᵀ), ``_dtd`` (G), ``inverse_task_inertia`` (Λ⁻¹),
+    ``_lambda_inv_factor`` (None when Λ⁻¹ is not positive definite or its factor's rcond is below
+    ``lambda_rcond``), ``_gram`` = (L_G or None, rcond) and ``_fused`` (the :class:`FusedCore`).
+
+    A is factored as A = Lᵀ L by the tree-sparse (branch-induced sparsity) factorization of
+    Featherstone (*Rigid Body Dynamics Algorithms*, 2008, §6.5): with the coordinates numbered so
+    that every parent comes before its children, L has the sparsity of A (no fill-in), and the
+    work is Σ d(i)² for d(i) the depth of coordinate i, instead of nv³/3. Then
+
+    * Y = A⁻¹ Jᵀ = L⁻¹ L⁻ᵀ Jᵀ (two sparse triangular solves), Λ⁻¹ = J Y;
+    * Ĵᵀ = J_aᵀ − A_ab A_bb⁻¹ J_bᵀ (= (J*)ᵀ, Eq. A.8), with a dense Cholesky factor of the passive
+      block A_bb (nb × nb);
+    * G = Ĵ Y_a = Y_aᵀ M Y_a = Dᵀ D (M Y_a = Ĵᵀ), symmetrised.
+
+    Args:
+        a_upper: A (nv × nv, float64); only the entries (i, j), i an ancestor of j or i = j, of
+            its upper triangle are read (the entries Pinocchio's CRBA writes).
+        jacobian: J (m × nv, float64, 1 ≤ m ≤ 6).
+        tree: the sparsity of A (:class:`Tree` of the robot's ``parents_fromRow``).
+        nb: number of passive coordinates (the first nb; 0 for a fixed base).
+        cache: the dict to fill.
+        lambda_rcond: rcond of the factor of Λ⁻¹ below which Λ counts as not existing.
+
+    Returns:
+        info: 0, or 1 + the coordinate at which A (or A_bb) is not positive definite (nothing is
+        stored then).
+    """
+    if type(a_upper) is not np.ndarray or type(jacobian) is not np.ndarray:
+        raise ValueError("a_upper and jacobian must be NumPy arrays")
+    cdef cnp.ndarray A = <cnp.ndarray> a_upper
+    cdef cnp.ndarray J = <cnp.ndarray> jacobian
+    if cnp.PyArray_TYPE(A) != cnp.NPY_DOUBLE or cnp.PyArray_TYPE(J) != cnp.NPY_DOUBLE \
+            or cnp.PyArray_NDIM(A) != 2 or cnp.PyArray_NDIM(J) != 2:
+        raise ValueError("a_upper and jacobian must be 2-D float64 arrays")
+    cdef int nv = <int> cnp.PyArray_DIM(A, 0)
+    cdef int m = <int> cnp.PyArray_DIM(J, 0)
+    if cnp.PyArray_DIM(A, 1) != nv or cnp.PyArray_DIM(J, 1) != nv or not 1 <= m <= MAX_TASK \
+            or not 0 <= nb < nv or tree.nv != nv:
+        raise ValueError("shapes: a_upper nv × nv, jacobian m × nv with 1 ≤ m ≤ 6, 0 ≤ nb < nv, "
+                         "a tree of nv coordinates")
+    cdef const cnp.npy_intp* off = <const cnp.npy_intp*> cnp.PyArray_DATA(tree.offsets)
+    cdef const cnp.npy_intp* anc = <const cnp.npy_intp*> cnp.PyArray_DATA(tree.ancestors)
+    cdef int i, j, c, r, t, u, dep
+    cdef double* y
+    cdef double* z
+    cdef double* sc
+    cdef double* si
+    cdef const cnp.npy_intp* ac
+    cdef int k = nv - nb, info = 0, ok = 0
+    cdef Py_ssize_t as0 = cnp.PyArray_STRIDE(A, 0), as1 = cnp.PyArray_STRIDE(A, 1)
+    cdef Py_ssize_t js0 = cnp.PyArray_STRIDE(J, 0), js1 = cnp.PyArray_STRIDE(J, 1)
+    cdef char* ap = <char*> cnp.PyArray_DATA(A)
+    cdef char* jp = <char*> cnp.PyArray_DATA(J)
+    cdef double s, d, rc_l = 0.0, rc_g = 0.0
+
+    cdef FusedCore fc = FusedCore.__new__(FusedCore)
+    fc.nv, fc.m, fc.nb, fc.k = nv, m, nb, k
+    fc.tree = tree
+    # the pattern entries of A in compact segments (as L's; see Tree), kept for inertia_times
+    cdef cnp.npy_intp dims[1]
+    dims[0] = tree.size
+    fc.buffer = <double*> PyMem_Malloc((tree.size + nb * nv + nb * nb) * sizeof(double))
+    if fc.buffer == NULL:
+        raise MemoryError()
+    cdef double* W = fc.buffer
+    fc.W = W
+    fc.AB = W + tree.size
+    fc.LB = fc.AB + nb * nv
+    for c in range(nv):
+        sc = W + off[c]
+        sc[0] = (<double*> (ap + c * as0 + c * as1))[0]
+        for u in range(1, off[c + 1] - off[c]):
+            sc[u] = (<double*> (ap + anc[off[c] + u] * as0 + c * as1))[0]  # A[a, c], a < c
+    cdef double* F = <double*> PyMem_Malloc((tree.size + nv * m) * sizeof(double))
+    if F == NULL:
+        raise MemoryError()
+    cdef double* T = F + tree.size  # Jᵀ, then Y, row-major nv × m (the m columns at once)
+    cdef double inv, l
+    cdef double sv[MAX_TASK]
+    try:
+        memcpy(F, W, tree.size * sizeof(double))
+        for c in range(nv - 1, -1, -1):  # the LTL factorization, leaves first
+            sc = F + off[c]
+            ac = anc + off[c]
+            dep = <int> (off[c + 1] - off[c]) - 1
+            d = sc[0]
+            if not d > 0.0:
+                return c + 1
+            d = sqrt(d)
+            sc[0] = d
+            inv = 1.0 / d
+            for u in range(1, dep + 1):
+                sc[u] *= inv
+            for t in range(1, dep + 1):  # i = a_c[t−1]: row i −= L_ci · (tail of row c)
+                si = F + off[ac[t]]
+                s = sc[t]
+                for u in range(t, dep + 1):
+                    si[u - t] -= s * sc[u]
+
+        # Y = A⁻¹ Jᵀ = L⁻¹ (L⁻ᵀ Jᵀ)
+        for i in range(nv):
+            for r in range(m):
+                T[i * m + r] = (<double*> (jp + r * js0 + i * js1))[0]
+        for c in range(nv - 1, -1, -1):  # Lᵀ z = b: descendants first
+            sc = F + off[c]
+            ac = anc + off[c]
+            inv = 1.0 / sc[0]
+            for r in range(m):
+                sv[r] = T[c * m + r] * inv
+                T[c * m + r] = sv[r]
+            for u in range(1, off[c + 1] - off[c]):
+                y = T + ac[u] * m
+                l = sc[u]
+                for r in range(m):
+                    y[r] -= l * sv[r]
+        for c in range(nv):  # L x = z: ancestors first
+            sc = F + off[c]
+            ac = anc + off[c]
+            for r in range(m):
+                sv[r] = T[c * m + r]
+            for u in range(1, off[c + 1] - off[c]):
+                y = T + ac[u] * m
+                l = sc[u]
+                for r in range(m):
+                    sv[r] -= l * y[r]
+            inv = 1.0 / sc[0]
+            for r in range(m):
+                T[c * m + r] = sv[r] * inv
+        fc.ainv_jt = _fortran(nv, m)
+        fc.Y = _data(fc.ainv_jt)
+        for i in range(nv):
+            for r in range(m):
+                fc.Y[i + r * nv] = T[i * m + r]
+    finally:
+        PyMem_Free(F)
+
+    # Λ⁻¹ = J Y (symmetrised)
+    fc.lam_inv = _fortran(m, m)
+    fc.LI = _data(fc.lam_inv)
+    for r in range(m):
+        for c in range(r + 1):
+            s = 0.0
+            for i in range(nv):
+                s += (<double*> (jp + r * js0 + i * js1))[0] * fc.Y[i + c * nv]
+            fc.LI[r + c * m] = s
+    for r in range(m):
+        for c in range(r):
+            s = 0.0
+            for i in range(nv):
+                s += (<double*> (jp + c * js0 + i * js1))[0] * fc.Y[i + r * nv]
+            s = 0.5 * (fc.LI[r + c * m] + s)
+            fc.LI[r + c * m] = s
+            fc.LI[c + r * m] = s
+
+    # L_bb (dense Cholesky of the passive block, lower, column-major nb × nb) and Ĵᵀ
+    fc.jhat_t = _fortran(k, m)
+    fc.JH = _data(fc.jhat_t)
+    for r in range(m):
+        for i in range(k):
+            fc.JH[i + r * k] = (<double*> (jp + r * js0 + (nb + i) * js1))[0]
+    if nb:
+        # the passive rows of A, dense (nb × nv, column-major): A_bb and A_ba = A_abᵀ
+        _passive_rows(W, off, anc, nv, nb, fc.AB)
+        info = _dense_cholesky(fc.AB, nb, fc.LB, nb)
+        if info:
+            return info
+        z = <double*> PyMem_Malloc(nb * sizeof(double))
+        if z == NULL:
+            raise MemoryError()
+        try:
+            for r in range(m):  # Ĵᵀ[:, r] = J_aᵀ[:, r] − A_ab A_bb⁻¹ J_bᵀ[:, r]
+                for i in range(nb):
+                    z[i] = (<double*> (jp + r * js0 + i * js1))[0]
+                _cho_solve(fc.LB, nb, z)
+                for i in range(k):
+                    s = 0.0
+                    for j in range(nb):  # A_ab[i, j] = A[j, nb + i]
+                        s += fc.AB[j + (nb + i) * nb] * z[j]
+                    fc.JH[i + r * k] -= s
+        finally:
+            PyMem_Free(z)
+
+    # G = Ĵ Y_a (symmetrised: G = Y_aᵀ M Y_a exactly)
+    fc.dtd = _fortran(m, m)
+    cdef double* G = _data(fc.dtd)
+    for r in range(m):
+        for c in range(r + 1):
+            s = 0.0
+            d = 0.0
+            for i in range(k):
+                s += fc.JH[i + r * k] * fc.Y[nb + i + c * nv]
+                d += fc.JH[i + c * k] * fc.Y[nb + i + r * nv]
+            s = 0.5 * (s + d)
+            G[r + c * m] = s
+            G[c + r * m] = s
+
+    # the factors of Λ⁻¹ and of G, with their rcond estimates
+    fc.lam_factor = _fortran(m, m)
+    rc_l = _factor_rcond(fc.LI, _data(fc.lam_factor), m, &ok)
+    fc.has_lambda = ok and rc_l >= lambda_rcond
+    fc.LF = _data(fc.lam_factor)
+    if k >= m:
+        fc.gram_factor = _fortran(m, m)
+        rc_g = _factor_rcond(G, _data(fc.gram_factor), m, &ok)
+        fc.has_gram = ok
+    else:
+        fc.has_gram = False
+    fc.LG = _data(fc.gram_factor) if fc.has_gram else NULL
+
+    cache["ainv_jt"] = fc.ainv_jt
+    cache["_ya"] = fc.ainv_jt[nb:]
+    cache["_dtd"] = fc.dtd
+    cache["inverse_task_inertia"] = fc.lam_inv
+    cache["_jhat_t"] = fc.jhat_t
+    cache["_lambda_inv_factor"] = fc.lam_factor if fc.has_lambda else None
+    cache["_gram"] = (fc.gram_factor, rc_g) if fc.has_gram else (None, 0.0)
+    cache["_fused"] = fc
+    return 0
+
+
+cdef void _passive_rows(const double* W, const cnp.npy_intp* off, const cnp.npy_intp* anc, int nv,
+                        int nb, double* AB) noexcept:
+    """AB (column-major nb × nv) = the first nb rows of A, from its compact pattern W (zero where
+    neither coordinate is an ancestor of the other)."""
+    cdef int c, u, a
+    for c in range(nb * nv):
+        AB[c] = 0.0
+    for c in range(nv):
+        if c < nb:
+            AB[c + c * nb] = W[off[c]]
+        for u in range(1, off[c + 1] - off[c]):
+            a = <int> anc[off[c] + u]  # a < c: A[a, c] = A[c, a]
+            if a < nb:
+                AB[a + c * nb] = W[off[c] + u]
+                if c < nb:
+                    AB[c + a * nb] = W[off[c] + u]
+
+
+cdef int _dense_cholesky(const double* W, int ldw, double* L, int n) noexcept:
+    """L (column-major n × n, lower, strict upper zeroed) = Cholesky factor of the leading n × n
+    block of the symmetric matrix whose lower triangle is in W (leading dimension ldw).
+    Returns 0, or 1 + the column where the block is not positive definite."""
+    cdef int i, j, p
+    cdef double s, d
+    for j in range(n):
+        for i in range(j):
+            L[i + j * n] = 0.0
+        s = W[j + j * ldw]
+        for p in range(j):
+            s -= L[j + p * n] * L[j + p * n]
+        if not s > 0.0:
+            return j + 1
+        s = sqrt(s)
+        L[j + j * n] = s
+        for i in range(j + 1, n):
+            d = W[i + j * ldw]
+            for p in range(j):
+                d -= L[i + p * n] * L[j + p * n]
+            L[i + j * n] = d / s
+    return 0
+
+
+cdef void _cho_solve(const double* L, int n, double* x) noexcept:
+    """x ← (L Lᵀ)⁻¹ x for the lower column-major n × n factor L."""
+    cdef int i, p
+    cdef double s
+    for i in range(n):
+        s = x[i]
+        for p in range(i):
+            s -= L[i + p * n] * x[p]
+        x[i] = s / L[i + i * n]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for p in range(i + 1, n):
+            s -= L[p + i * n] * x[p]
+        x[i] = s / L[i + i * n]
