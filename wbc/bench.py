@@ -114,7 +114,11 @@ the generalized transpose is not defined with contacts."""
 
 ALL_SCENARIOS = BENCH_SCENARIOS + EXTRA_SCENARIOS + CONTACT_SCENARIOS
 
-CONTROLLER_VARIANTS: tuple[str, ...] = ("generalized_transpose", "ideal", "qp", "qp warm", "qp cold")
+PURE = " (pure Python)"
+"""Suffix of the baseline rows: the same controller with the robot's compiled core switched off
+(``wbc._fused``; the NumPy/LAPACK path of ``wbc.terms``), timed in the same run."""
+CONTROLLER_VARIANTS: tuple[str, ...] = ("generalized_transpose", "ideal", "qp", "qp warm", "qp cold",
+                                        "ideal" + PURE, "qp" + PURE)
 CONTACT_VARIANTS: tuple[str, ...] = ("ideal", "qp", "qp warm")
 FLOOR = "pinocchio floor"
 """crba + computeFrameJacobian + nonLinearEffects."""
@@ -210,6 +214,17 @@ def _cpu_model() -> str:
 
 def _versions() -> dict[str, str]:
     return package_versions()
+
+
+def _core_kind() -> str:
+    """Which per-step core the controllers run on (wbc.terms.COMPILED)."""
+    from .terms import COMPILED
+
+    if COMPILED:
+        return "compiled (wbc._fused)"
+    why = "WBC_PURE_PYTHON=1" if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0") else \
+        "the extension wbc._fused is not built"
+    return f"pure Python ({why})"
 
 
 def _git_commit() -> str:
@@ -415,22 +430,36 @@ def bench_controllers(setup, states: States, warmup: int,
             "k": robot.num_actuated, "m": task.dim, "states": len(states),
             "contacts": sum(c.dim for c in contacts)}
     rows = []
+    from .terms import COMPILED
+
     for label in variants:
-        ctrl = make_contact_variant(label, setup) if contacts else make_variant(label, robot, task, nd)
+        pure = label.endswith(PURE)
+        if pure and not COMPILED:
+            continue  # the other rows are already the pure-Python path
+        base_label = label[:-len(PURE)] if pure else label
+        tree = robot._dof_tree
+        if pure:
+            robot._dof_tree = None  # the robot's terms on the pure-Python path, for this pass
+        try:
+            ctrl = make_contact_variant(base_label, setup) if contacts else \
+                make_variant(base_label, robot, task, nd)
 
-        def step(q, v, f, ctrl=ctrl):
-            terms = compute_terms(robot, q, task, v)
-            return ctrl.command(terms, v, f)
+            def step(q, v, f, ctrl=ctrl):
+                terms = compute_terms(robot, q, task, v)
+                return ctrl.command(terms, v, f)
 
-        robot._terms_cache = None
-        times, outs, share, attempts = _timed(step, states, warmup)
+            robot._terms_cache = None
+            times, outs, share, attempts = _timed(step, states, warmup)
+        finally:
+            robot._dof_tree = tree
+            robot._terms_cache = None
         bind = np.array([o.limits_hit.size > 0 for o in outs])
         row = {**base, "controller": label, **_stats_us(times), "cpu_share": share,
                "passes": attempts,
                "binding_share": float(bind.mean()) if bind.size else 0.0,
                "fallbacks": int(sum(o.fallback for o in outs)),
                "damped": int(sum(o.damped for o in outs))}
-        if label.startswith("qp"):
+        if base_label.startswith("qp"):
             its = np.array([o.iterations for o in outs])
             # steps where the backend (ProxSuite) ran: not settled by the ideal torques
             # ("skipped") or the warm-started active set ("active_set")
@@ -1140,6 +1169,7 @@ def format_report(rep: Report) -> str:
              f"{'/'.join(str(x) for x in m['load_start'])} at start, "
              f"{'/'.join(str(x) for x in m['load_end'])} at end; "
              f"OPENBLAS_NUM_THREADS={m['openblas_num_threads']}; git {m.get('git', '?')}; "
+             f"core {m.get('core', '?')}; "
              + ", ".join(f"{k} {v}" for k, v in m["versions"].items())]
     cfg = rep.config
     lines += ["", f"## Per control step (µs): compute_terms + command, {cfg['steps']} states of a "
@@ -1167,6 +1197,19 @@ def format_report(rep: Report) -> str:
                          _f(pr["step"]["p99_us"]), _f(xf, 2), "", ""))
     lines += _table(("robot", "nv", "k", "m", "controller", "median", "p99", "x floor", "binding",
                      "cpu"), body, {1, 2, 3, 5, 6, 7, 8, 9})
+    speedups = []
+    for name in rep.config["robots"]:
+        parts = []
+        for c in ("ideal", "qp"):
+            fast, pure = rep.row(name, c), rep.row(name, c + PURE)
+            if fast and pure and fast["median_us"] > 0:
+                parts.append(f"{c} {pure['median_us'] / fast['median_us']:.2f}× "
+                             f"(p99 {pure['p99_us'] / fast['p99_us']:.2f}×)")
+        if parts:
+            speedups.append(f"  {name}: " + ", ".join(parts))
+    if speedups:
+        lines += ["", "compiled core (wbc._fused) against the pure-Python path, same states, same "
+                  "run: median pure / median compiled"] + speedups
     qp_rows = [r for r in rep.per_step if r["controller"] == "qp" and "iterations_hist" in r
                and r.get("binding_share", 0.0) > 0]
     if qp_rows:
@@ -1282,7 +1325,7 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
         "cpus": os.cpu_count(), "load_start": _loadavg(), "load_end": [],
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "versions": _versions(),
-        "platform": platform.platform(), "git": _git_commit(),
+        "platform": platform.platform(), "git": _git_commit(), "core": _core_kind(),
     }
     config = {"steps": cfg.steps, "warmup": cfg.warmup, "robots": list(cfg.robots),
               "sweep_joints": list(cfg.sweep_joints), "sweep_states": cfg.sweep_states,

@@ -1,0 +1,265 @@
+"""The compiled per-step core (:mod:`wbc._fused`) against the pure-Python terms and dense
+formulas: the same terms, torques, forces and saturation to rounding, on many random robots
+(trees with floating, prismatic, planar and fixed bases, every task axis set); memory-safe
+refusals of bad arguments. No timing is asserted (see ``wbc bench``)."""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import wbc
+from wbc import terms as terms_module
+from wbc.controllers import make_controller
+from wbc.random_robots import random_robot
+from wbc.terms import compute_terms
+
+fused = terms_module._fused
+needs_compiled = pytest.mark.skipif(fused is None, reason="WBC_PURE_PYTHON=1: no compiled core to compare")
+
+AXES = st.sampled_from(["linear", "angular", "full", (0,), (0, 2), (3, 1, 5), (5, 4, 3, 2, 1)])
+ROOTS = st.sampled_from(["free_flyer", "prismatic", "planar", "fixed"])
+
+
+def test_the_compiled_core_is_built():
+    """The extension builds with the package (pip install -e . compiles it): without it every
+    control step silently takes the slower pure-Python path. WBC_PURE_PYTHON=1 turns it off on
+    purpose, and only then may it be missing."""
+    if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0"):
+        assert not terms_module.COMPILED
+        return
+    assert terms_module.COMPILED, "wbc._fused did not build: reinstall with a C compiler (pip install -e .)"
+    robot, _ = random_robot(1, root="free_flyer", n_joints=4)
+    t = compute_terms(robot, robot.random_configuration(np.random.default_rng(0)), wbc.Task("ee"))
+    t._core()
+    assert t._compiled and "_fused" in t.__dict__
+
+
+@contextmanager
+def pure_python(robot):
+    """The robot's terms on the pure-Python path (the compiled core switched off for it)."""
+    tree = robot._dof_tree
+    robot._dof_tree = None
+    robot._terms_cache = None
+    try:
+        yield
+    finally:
+        robot._dof_tree = tree
+        robot._terms_cache = None
+
+
+def _state(robot, seed):
+    rng = np.random.default_rng(seed)
+    return robot.random_configuration(rng, position_range=0.5), rng.normal(size=robot.nv), rng
+
+
+def _close(a, b, rtol=1e-9, what=""):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
+    err = float(np.abs(a - b).max(initial=0.0))
+    assert err <= rtol * scale, f"{what}: |Δ| = {err:.3g} (scale {scale:.3g})"
+
+
+def _dense_reference(robot, q, task):
+    """Y = A⁻¹Jᵀ, Λ⁻¹, Ĵᵀ = (J_a − J_b A_bb⁻¹ A_ba)ᵀ and G = Ĵ Y_a by dense NumPy inverses."""
+    A = pin.crba(robot.model, robot.data, q).copy()
+    A = np.triu(A) + np.triu(A, 1).T
+    fid = robot.model.getFrameId(task.frame)
+    J = np.asarray(pin.computeFrameJacobian(robot.model, robot.data, q, fid, pin.LOCAL_WORLD_ALIGNED))
+    J = J.reshape(6, robot.nv)[list(task.rows)]
+    nb = robot.passive_dofs.size
+    Y = np.linalg.solve(A, J.T)
+    jhat_t = J[:, nb:].T
+    if nb:
+        jhat_t = jhat_t - A[nb:, :nb] @ np.linalg.solve(A[:nb, :nb], J[:, :nb].T)
+    M = A[nb:, nb:] - (A[nb:, :nb] @ np.linalg.solve(A[:nb, :nb], A[:nb, nb:]) if nb else 0.0)
+    return A, J, Y, jhat_t, M
+
+
+@needs_compiled
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), root=ROOTS, n=st.integers(1, 12), axes=AXES)
+def test_compiled_terms_equal_the_python_terms_and_dense_formulas(seed, root, n, axes):
+    robot, _ = random_robot(seed % 10_000, root=root, n_joints=n)
+    task = wbc.Task("ee", axes)
+    q, v, _ = _state(robot, seed)
+    t = compute_terms(robot, q, task, v)
+    t._core()
+    assert t._compiled and "_fused" in t.__dict__
+    with pure_python(robot):
+        p = compute_terms(robot, q, task, v)
+        p._core()
+        assert not p._compiled and "_fused" not in p.__dict__
+    A, J, Y, jhat_t, M = _dense_reference(robot, q, task)
+    nb = robot.passive_dofs.size
+    for name in ("ainv_jt", "_ya", "_jhat_t", "_dtd", "inverse_task_inertia"):
+        _close(t.__dict__[name], p.__dict__[name], 1e-7, name)
+    _close(t.ainv_jt, Y, 1e-7, "Y against a dense solve")
+    _close(t._jhat_t, jhat_t, 1e-7, "Ĵᵀ against the dense elimination")
+    _close(t._dtd, jhat_t.T @ Y[nb:], 1e-7, "G = Ĵ Y_a")
+    _close(t._dtd, t._dtd.T, 0.0, "G symmetric")
+    _close(t.inverse_task_inertia, t.inverse_task_inertia.T, 0.0, "Λ⁻¹ symmetric")
+    # the factors: L Lᵀ reproduces the matrix; the rcond is the exact 1-norm one, ≤ LAPACK's
+    # estimate (dtrcon bounds ‖L⁻¹‖₁ from below)
+    for key, mat, py_key in (("_gram", t._dtd, "_gram"),):
+        lg, rc = t.__dict__[key]
+        lg_p, rc_p = p.__dict__[py_key]
+        # at a singular state one factorization may fail where the other gets a tiny pivot:
+        # both count as rank deficient (a factor with rcond below DEFAULT_RCOND is not used)
+        usable = lg is not None and rc >= terms_module.DEFAULT_RCOND
+        usable_p = lg_p is not None and rc_p >= terms_module.DEFAULT_RCOND
+        if usable != usable_p:
+            assert min(rc, rc_p) < 10 * terms_module.DEFAULT_RCOND, (rc, rc_p)
+        if lg is not None:
+            _close(lg @ lg.T, mat, 1e-12, "L_G L_Gᵀ = G")
+            assert np.all(np.triu(lg, 1) == 0)
+            exact = 1.0 / (np.linalg.norm(lg, 1) * np.linalg.norm(np.linalg.inv(lg), 1))
+            assert rc == pytest.approx(exact, rel=1e-8)
+            assert rc <= rc_p * (1 + 1e-9)
+    lf = t._lambda_inv_factor
+    if lf is not None:
+        _close(lf @ lf.T, t.inverse_task_inertia, 1e-12, "L_Λ L_Λᵀ = Λ⁻¹")
+    # M v_a by the sparse product and the passive block, against the dense Schur complement
+    v_a = v[nb:]
+    _close(t.inertia_times(v_a), M @ v_a, 1e-9, "M v_a")
+    # the terms read off the dense factor, on demand, agree with the compiled ones
+    _close(t.actuated_task_map.T @ t.actuated_task_map, t._dtd, 1e-7, "DᵀD = G")
+    _close(t.actuated_inertia_cholesky @ t.actuated_task_map, t._jhat_t, 1e-7, "L_M D = Ĵᵀ")
+
+
+@needs_compiled
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), root=ROOTS, n=st.integers(1, 10), axes=AXES,
+       damping=st.sampled_from([0.0, 4.0]), scale=st.floats(1e-3, 1e3))
+def test_compiled_commands_equal_the_python_commands(seed, root, n, axes, damping, scale):
+    """Every controller's Command (torques, applied torques, produced force, limits hit) from
+    the compiled core equals the pure-Python one to rounding, inside and beyond the limits."""
+    robot, _ = random_robot(seed % 10_000, root=root, n_joints=n, torque_limit=5.0)
+    task = wbc.Task("ee", axes)
+    q, v, rng = _state(robot, seed)
+    force = scale * rng.normal(size=task.dim)
+    names = ["ideal", "qp", "generalized_transpose"]  # (random_robot's passive joints: the root)
+    for name in names:
+        ctrl = make_controller(name, robot, task, damping)
+        robot._terms_cache = None
+        a = ctrl.command(compute_terms(robot, q, task, v), v, force)
+        with pure_python(robot):
+            pure = make_controller(name, robot, task, damping)
+            b = pure.command(compute_terms(robot, q, task, v), v, force)
+        assert a.status.split(":")[0] == b.status.split(":")[0], name
+        if a.damped or b.damped:
+            continue  # a rank-deficient state: both damp (the rcond tests differ only in estimate)
+        _close(a.tau, b.tau, 1e-6, f"{name} tau")
+        _close(a.tau_applied, b.tau_applied, 1e-6, f"{name} tau_applied")
+        _close(a.force, b.force, 1e-6, f"{name} force")
+        # a limit hit within rounding of its threshold may differ; none other
+        far = np.abs(b.tau - np.clip(b.tau, ctrl.lower, ctrl.upper)) > 1e-6 * np.maximum(1, np.abs(b.tau))
+        hit_a, hit_b = set(a.limits_hit.tolist()), set(b.limits_hit.tolist())
+        assert set(np.flatnonzero(far)) <= hit_a & hit_b, name
+
+
+@needs_compiled
+def test_compiled_ideal_torques_produce_the_force_against_pinocchio():
+    """Independent of both implementations: the ideal torques of the compiled core, applied to
+    the robot at rest without gravity, give the task acceleration Λ⁻¹F that F applied at the
+    frame gives (Pinocchio's forward dynamics, Eq. 23)."""
+    for seed, root in ((1, "free_flyer"), (2, "planar"), (3, "fixed"), (4, "prismatic")):
+        robot, _ = random_robot(seed, root=root, n_joints=9)
+        task = wbc.Task("ee", "full")
+        q, _, rng = _state(robot, seed)
+        force = rng.normal(size=6) * 10
+        tau = wbc.ideal_torques(robot, q, task, force)
+        assert "_fused" in compute_terms(robot, q, task).__dict__
+        model, data = robot.model, robot.data
+        fid = model.getFrameId("ee")
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        full = np.zeros(robot.nv)
+        full[robot.actuated_dofs] = tau
+        zero = np.zeros(robot.nv)
+        model.gravity.linear[:] = 0.0
+        qdd_tau = pin.aba(model, data, q, zero, full)
+        qdd_f = pin.aba(model, data, q, zero, J.T @ force)
+        np.testing.assert_allclose(J @ qdd_tau, J @ qdd_f, rtol=1e-8, atol=1e-8)
+
+
+@needs_compiled
+def test_a_singular_inertia_is_a_model_error_on_the_compiled_path():
+    """A coordinate that moves no mass makes A singular: the tree factorization stops there
+    with the project's ModelError, never a NaN."""
+    robot, _ = random_robot(7, root="free_flyer", n_joints=5)
+    q = robot.random_configuration(np.random.default_rng(0))
+    t = compute_terms(robot, q, wbc.Task("ee"))
+    a = t._a_upper.copy()
+    a[-1, -1] = 0.0  # the last coordinate: no inertia
+    a[:, -1] = 0.0
+    info = fused.core(a, t.jacobian, robot._dof_tree, robot._nb, {}, 1e-7)
+    assert info == robot.nv
+    t._a_upper = a
+    with pytest.raises(wbc.ModelError, match="not positive definite"):
+        t._core()
+
+
+@needs_compiled
+def test_tree_segments_follow_the_parents():
+    robot, _ = random_robot(11, root="free_flyer", n_joints=12)
+    tree = robot._dof_tree
+    parents = np.array(robot.data.parents_fromRow)
+    for c in range(robot.nv):
+        chain, i = [c], parents[c]
+        while i >= 0:
+            chain.append(i)
+            i = parents[i]
+        seg = tree.ancestors[tree.offsets[c]:tree.offsets[c + 1]]
+        assert seg.tolist() == chain
+    assert tree.size == tree.offsets[-1]
+
+
+@needs_compiled
+def test_bad_arguments_are_refused_not_read_out_of_bounds():
+    robot, _ = random_robot(2, root="free_flyer", n_joints=4)
+    q = robot.random_configuration(np.random.default_rng(0))
+    t = compute_terms(robot, q, wbc.Task("ee"))
+    t._core()
+    core = t._fused
+    tree = robot._dof_tree
+    with pytest.raises(ValueError):
+        fused.core(t._a_upper[:-1], t.jacobian, tree, robot._nb, {}, 1e-7)
+    with pytest.raises(ValueError):
+        fused.core(t._a_upper.astype(np.float32), t.jacobian, tree, robot._nb, {}, 1e-7)
+    with pytest.raises(ValueError):
+        fused.core(t._a_upper, np.zeros((7, robot.nv)), tree, robot._nb, {}, 1e-7)
+    with pytest.raises(ValueError):
+        fused.core(t._a_upper, t.jacobian, tree, robot.nv, {}, 1e-7)
+    with pytest.raises(ValueError):
+        fused.Tree([0, 0])  # a coordinate cannot be its own parent
+    with pytest.raises(ValueError):
+        core.ideal(np.zeros(2))
+    with pytest.raises(ValueError):
+        core.ideal(np.zeros(3), np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError):
+        core.inertia_times(np.zeros(robot.nv))
+    with pytest.raises(ValueError):
+        core.finish(np.zeros(core.k), fused.Limits(np.zeros(2), np.ones(2), np.zeros(2), np.ones(2)))
+    with pytest.raises(ValueError):
+        fused.Limits(np.zeros(2), np.ones(3), np.zeros(2), np.ones(2))
+
+
+@needs_compiled
+def test_strided_inputs_are_read_by_their_strides():
+    """Forces and torques that are views (a column of a matrix) give the contiguous answer."""
+    robot, _ = random_robot(5, root="free_flyer", n_joints=6)
+    q = robot.random_configuration(np.random.default_rng(1))
+    t = compute_terms(robot, q, wbc.Task("ee"))
+    t._core()
+    core = t._fused
+    forces = np.random.default_rng(2).normal(size=(3, 4))
+    taus = np.random.default_rng(3).normal(size=(core.k, 2))
+    assert np.array_equal(core.ideal(forces[:, 1], taus[:, 0]),
+                          core.ideal(forces[:, 1].copy(), taus[:, 0].copy()))
+    assert np.array_equal(core.produced_force(taus[:, 1]), core.produced_force(taus[:, 1].copy()))
