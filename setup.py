@@ -1,4 +1,4 @@
-"""Build of the compiled per-step core (``wbc._fused``, Cython over SciPy's BLAS/LAPACK).
+"""Build of the compiled per-step core (``wbc._fused``, Cython: plain C loops, no BLAS/LAPACK).
 
 Everything else is in ``pyproject.toml``. The extension is optional: where it does not build
 (no C compiler), ``wbc`` installs and runs on its pure-Python path (``wbc.terms.COMPILED`` is

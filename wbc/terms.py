@@ -30,10 +30,12 @@ three small factorisations (raw LAPACK, :mod:`wbc.linalg`):
 The terms are lazily evaluated (``functools.cached_property``): a mapping pays only for what it
 uses, and a second mapping at the same state reuses what the first computed.
 
-The three factorisations and the mappings on them run in compiled code (:mod:`wbc._fused`, Cython
-over SciPy's BLAS/LAPACK) where the extension is built (``COMPILED``); otherwise, or with the
-environment variable ``WBC_PURE_PYTHON=1``, the same quantities come from the NumPy/LAPACK code of
-this module. Both give the same terms to rounding (tests/test_fused.py).
+Where the extension :mod:`wbc._fused` is built (``COMPILED``; Cython, built by ``pip install``), a
+floating- or fixed-base robot's terms come from one compiled call instead: a tree-sparse
+factorization of A (no dense L), Y, Λ⁻¹, Ĵᵀ, G and their factors; the dense L and what is read off
+it (C, D, L_M) are then computed on demand. Otherwise, or with the environment variable
+``WBC_PURE_PYTHON=1``, everything comes from the NumPy/LAPACK code of this module. Both give the
+same terms to rounding (tests/test_fused.py).
 """
 
 from __future__ import annotations
