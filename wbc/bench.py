@@ -76,7 +76,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from .provenance import git_commit, package_versions  # noqa: E402
+from .provenance import core_kind, git_commit, package_versions  # noqa: E402
 
 # ---------------------------------------------------------------------------------- settings
 
@@ -214,17 +214,6 @@ def _cpu_model() -> str:
 
 def _versions() -> dict[str, str]:
     return package_versions()
-
-
-def _core_kind() -> str:
-    """Which per-step core the controllers run on (wbc.terms.COMPILED)."""
-    from .terms import COMPILED
-
-    if COMPILED:
-        return "compiled (wbc._fused)"
-    why = "WBC_PURE_PYTHON=1" if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0") else \
-        "the extension wbc._fused is not built"
-    return f"pure Python ({why})"
 
 
 def _git_commit() -> str:
@@ -1169,7 +1158,6 @@ def format_report(rep: Report) -> str:
              f"{'/'.join(str(x) for x in m['load_start'])} at start, "
              f"{'/'.join(str(x) for x in m['load_end'])} at end; "
              f"OPENBLAS_NUM_THREADS={m['openblas_num_threads']}; git {m.get('git', '?')}; "
-             f"core {m.get('core', '?')}; "
              + ", ".join(f"{k} {v}" for k, v in m["versions"].items())]
     cfg = rep.config
     lines += ["", f"## Per control step (µs): compute_terms + command, {cfg['steps']} states of a "
@@ -1325,7 +1313,7 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
         "cpus": os.cpu_count(), "load_start": _loadavg(), "load_end": [],
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "versions": _versions(),
-        "platform": platform.platform(), "git": _git_commit(), "core": _core_kind(),
+        "platform": platform.platform(), "git": _git_commit(), "core": core_kind(),
     }
     config = {"steps": cfg.steps, "warmup": cfg.warmup, "robots": list(cfg.robots),
               "sweep_joints": list(cfg.sweep_joints), "sweep_states": cfg.sweep_states,

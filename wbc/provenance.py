@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 from importlib import metadata as importlib_metadata
@@ -17,7 +18,20 @@ def package_versions() -> dict[str, str]:
             out[dist] = importlib_metadata.version(dist)
         except importlib_metadata.PackageNotFoundError:
             out[dist] = "not installed"
+    out["wbc core"] = core_kind()
     return out
+
+
+def core_kind() -> str:
+    """Which per-step core the controllers run on: the compiled extension ``wbc._fused`` or the
+    pure-Python path, with the reason (results agree to rounding, not bit for bit)."""
+    from .terms import COMPILED
+
+    if COMPILED:
+        return "compiled (wbc._fused)"
+    if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0"):
+        return "pure Python (WBC_PURE_PYTHON=1)"
+    return "pure Python (the extension wbc._fused is not built)"
 
 
 def git_commit() -> str:
