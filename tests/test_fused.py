@@ -105,8 +105,7 @@ def test_compiled_terms_equal_the_python_terms_and_dense_formulas(seed, root, n,
     _close(t._dtd, jhat_t.T @ Y[nb:], 1e-7, "G = Ĵ Y_a")
     _close(t._dtd, t._dtd.T, 0.0, "G symmetric")
     _close(t.inverse_task_inertia, t.inverse_task_inertia.T, 0.0, "Λ⁻¹ symmetric")
-    # the factors: L Lᵀ reproduces the matrix; the rcond is the exact 1-norm one, ≤ LAPACK's
-    # estimate (dtrcon bounds ‖L⁻¹‖₁ from below)
+    # the factors: L Lᵀ reproduces the matrix
     for key, mat, py_key in (("_gram", t._dtd, "_gram"),):
         lg, rc = t.__dict__[key]
         lg_p, rc_p = p.__dict__[py_key]
@@ -119,9 +118,12 @@ def test_compiled_terms_equal_the_python_terms_and_dense_formulas(seed, root, n,
         if lg is not None:
             _close(lg @ lg.T, mat, 1e-12, "L_G L_Gᵀ = G")
             assert np.all(np.triu(lg, 1) == 0)
+            # the rcond is LAPACK's estimate, as on the pure path (the same rank decisions): equal
+            # to rounding, and never below the exact 1-norm value (it bounds ‖L⁻¹‖₁ from below)
             exact = 1.0 / (np.linalg.norm(lg, 1) * np.linalg.norm(np.linalg.inv(lg), 1))
-            assert rc == pytest.approx(exact, rel=1e-8)
-            assert rc <= rc_p * (1 + 1e-9)
+            assert rc >= exact * (1 - 1e-9)
+            if lg_p is not None and rc_p > 1e-5:  # (near singular, the factors' rounding shows)
+                assert rc == pytest.approx(rc_p, rel=1e-6)
     lf = t._lambda_inv_factor
     if lf is not None:
         _close(lf @ lf.T, t.inverse_task_inertia, 1e-12, "L_Λ L_Λᵀ = Λ⁻¹")
@@ -263,3 +265,126 @@ def test_strided_inputs_are_read_by_their_strides():
     assert np.array_equal(core.ideal(forces[:, 1], taus[:, 0]),
                           core.ideal(forces[:, 1].copy(), taus[:, 0].copy()))
     assert np.array_equal(core.produced_force(taus[:, 1]), core.produced_force(taus[:, 1].copy()))
+
+
+@needs_compiled
+def test_used_robots_terms_and_controllers_copy_and_pickle():
+    """The compiled core holds raw buffers: a robot whose terms came from it, the terms
+    themselves and a closed-form controller still deep-copy and pickle (multiprocessing), and
+    the copies give the same torques. (The QP controllers hold their ProxSuite problem and do
+    not copy, on either path.)"""
+    import copy
+    import pickle
+
+    robot, _ = random_robot(3, root="free_flyer", n_joints=6)
+    task = wbc.Task("ee")
+    q, v, _ = _state(robot, 3)
+    force = np.array([1.0, -2.0, 0.5])
+    tau = wbc.ideal_torques(robot, q, task, force)
+    terms = compute_terms(robot, q, task, v)
+    ctrl = make_controller("qp", robot, task, 2.0)
+    cmd = ctrl.command(terms, v, force)
+    for clone in (copy.deepcopy(robot), pickle.loads(pickle.dumps(robot))):
+        assert np.allclose(wbc.ideal_torques(clone, q, task, force), tau, rtol=1e-12, atol=1e-12)
+    t2 = pickle.loads(pickle.dumps(terms))
+    assert "_fused" not in t2.__dict__
+    _close(t2.produced_force(cmd.tau_applied), cmd.force, 1e-10, "produced force after pickling")
+    ideal = make_controller("ideal", robot, task, 2.0)  # (holds the compiled Limits)
+    first = ideal.command(compute_terms(robot, q, task, v), v, force)
+    c2 = copy.deepcopy(ideal)
+    # (the copy's cached terms of this state lost their compiled core: equal to rounding)
+    _close(c2.command(compute_terms(c2.robot, q, task, v), v, force).tau, first.tau, 1e-10, "copy")
+
+
+@needs_compiled
+def test_rank_decisions_match_the_pure_python_path():
+    """Both paths estimate the rcond of the Gram factor with LAPACK's dtrcon: a state whose exact
+    1-norm rcond is below a user's threshold but whose estimate is above it is decided the same
+    way on both (found by review: seed 2796, 8 joints, full task, rcond 0.0024)."""
+    robot, _ = random_robot(2796, root="free_flyer", n_joints=8)
+    task = wbc.Task("ee", "full")
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        q = robot.random_configuration(rng, position_range=0.5)
+        force = rng.normal(size=6)
+        outcomes = []
+        for pure in (False, True):
+            ctx = pure_python(robot) if pure else _nothing()
+            with ctx:
+                robot._terms_cache = None
+                try:
+                    outcomes.append(wbc.ideal_torques(robot, q, task, force, rcond=0.0024))
+                except wbc.RankDeficientError:
+                    outcomes.append(None)
+        assert (outcomes[0] is None) == (outcomes[1] is None)
+        if outcomes[0] is not None:
+            _close(outcomes[0], outcomes[1], 1e-6, "ideal torques")
+
+
+@contextmanager
+def _nothing():
+    yield
+
+
+@needs_compiled
+def test_the_compiled_objects_refuse_misuse():
+    robot, _ = random_robot(2, root="free_flyer", n_joints=4)
+    q = robot.random_configuration(np.random.default_rng(0))
+    t = compute_terms(robot, q, wbc.Task("ee"))
+    t._core()
+    core, k = t._fused, t._fused.k
+    with pytest.raises(TypeError):
+        core.finish(np.zeros(k), None)
+    with pytest.raises(TypeError):
+        core.within(np.zeros(k), None)
+    with pytest.raises(TypeError):
+        fused.core(t._a_upper, t.jacobian, None, robot._nb, {}, 1e-7)
+    with pytest.raises(TypeError):
+        fused.FusedCore()
+    bare = fused.FusedCore.__new__(fused.FusedCore)
+    with pytest.raises(ValueError, match="not built"):
+        bare.inertia_times(np.zeros(0))
+    tree = robot._dof_tree
+    with pytest.raises(TypeError, match="immutable"):
+        tree.__init__([-1] * robot.nv)
+    with pytest.raises(ValueError):
+        tree.parents[0] = 3  # read-only
+    tree.ancestors[:] = 10**8  # a copy: the tree is unchanged
+    assert tree.ancestors.max() < robot.nv
+    with pytest.raises(ValueError, match="byte order"):
+        core.ideal(np.zeros(3).astype(">f8"))
+    with pytest.raises(ValueError, match="byte order"):
+        fused.core(t._a_upper.astype(">f8"), t.jacobian, tree, robot._nb, {}, 1e-7)
+    # τ·τ overflows with infinite limits: not "within" (as the pure path's finiteness test)
+    inf = np.full(k, np.inf)
+    assert not core.within(np.full(k, 1e200), fused.Limits(-inf, inf, -inf, inf))
+    assert core.within(np.full(k, 1.0), fused.Limits(-inf, inf, -inf, inf))
+
+
+@pytest.mark.parametrize("name", ["ideal", "qp", "generalized_transpose"])
+def test_commands_validate_a_velocity_that_is_not_the_terms_own(name):
+    """On both paths: a wrong-sized or non-finite v is the project's InvalidInputError (was a raw
+    NumPy error, a silent truncation or a false 'overflow'); None is zero velocity."""
+    robot, _ = random_robot(4, root="free_flyer", n_joints=5)
+    task = wbc.Task("ee")
+    q, v, _ = _state(robot, 4)
+    force = np.array([0.5, 0.0, -1.0])
+    for pure in (False, True):
+        with pure_python(robot) if pure else _nothing():
+            ctrl = make_controller(name, robot, task, 3.0)
+            terms = compute_terms(robot, q, task, v)
+            for bad in (v[:-1], np.append(v, 0.0), np.where(np.arange(robot.nv) == 2, np.nan, v)):
+                with pytest.raises(wbc.InvalidInputError, match="v"):
+                    ctrl.command(terms, bad, force)
+            zero = ctrl.command(terms, None, force)
+            same = ctrl.command(terms, np.zeros(robot.nv), force)
+            assert np.array_equal(zero.tau, same.tau)
+
+
+def test_controller_limits_are_read_only():
+    robot, _ = random_robot(4, root="free_flyer", n_joints=5)
+    ctrl = make_controller("ideal", robot, wbc.Task("ee"))
+    with pytest.raises(AttributeError):
+        ctrl.lower = np.zeros(robot.num_actuated)
+    with pytest.raises(ValueError):
+        ctrl.upper[0] = 0.0

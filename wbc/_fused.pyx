@@ -28,8 +28,9 @@ import numpy as np
 
 cimport numpy as cnp
 from cpython.mem cimport PyMem_Free, PyMem_Malloc
-from libc.math cimport INFINITY, fabs, sqrt
+from libc.math cimport isfinite, sqrt
 from libc.string cimport memcpy
+from scipy.linalg.cython_lapack cimport dtrcon
 
 cnp.import_array()
 
@@ -55,10 +56,16 @@ cdef inline double* _data(cnp.ndarray a):
 
 
 cdef inline int _check_vector(object x, Py_ssize_t n, str what) except -1:
-    if type(x) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> x) != cnp.NPY_DOUBLE \
+    if type(x) is not np.ndarray or not _native_double(<cnp.ndarray> x) \
             or cnp.PyArray_NDIM(<cnp.ndarray> x) != 1 or cnp.PyArray_DIM(<cnp.ndarray> x, 0) != n:
-        raise ValueError(f"{what} must be a float64 vector of size {n}")
+        raise ValueError(f"{what} must be a float64 vector of size {n} (native byte order, aligned)")
     return 0
+
+
+cdef inline bint _native_double(cnp.ndarray x) noexcept:
+    """float64 in the machine's byte order, aligned: safe to read as C doubles."""
+    return cnp.PyArray_TYPE(x) == cnp.NPY_DOUBLE and cnp.PyArray_ISNOTSWAPPED(x) \
+        and cnp.PyArray_ISALIGNED(x)
 
 
 cdef inline double _at(cnp.ndarray x, Py_ssize_t i) noexcept:
@@ -77,35 +84,19 @@ cdef void _clean_upper(double* a, int n, int lda) noexcept:
 cdef double _factor_rcond(const double* src, double* dst, int n, int* ok) noexcept:
     """dst = lower Cholesky factor of the symmetric n × n ``src`` (column-major, strict upper
     zeroed; n ≤ MAX_TASK); ok = 1 on success, 0 when ``src`` is not positive definite. Returns
-    the reciprocal 1-norm condition number of the factor, 1 / (‖L‖₁ ‖L⁻¹‖₁), computed exactly
-    from L⁻¹ (LAPACK's dtrcon estimates ‖L⁻¹‖₁ from below, so it can only be larger)."""
-    cdef double inv[MAX_TASK * MAX_TASK]
-    cdef double s, norm_l = 0.0, norm_inv = 0.0
-    cdef int i, j, p
+    LAPACK's estimate (``dtrcon``, 1-norm) of the factor's reciprocal condition number: the same
+    estimator as the pure-Python path, so both make the same rank decisions."""
+    cdef double work[3 * MAX_TASK]
+    cdef int iwork[MAX_TASK]
+    cdef double rc = 0.0
+    cdef int info = 0
+    cdef char one = b'1', lo = b'L', nonunit = b'N'
     if _dense_cholesky(src, n, dst, n):
         ok[0] = 0
         return 0.0
     ok[0] = 1
-    for j in range(n):  # column j of L⁻¹ by forward substitution
-        s = 0.0
-        for i in range(j, n):
-            s += fabs(dst[i + j * n])
-        norm_l = max(norm_l, s)
-        for i in range(n):
-            inv[i] = 0.0
-        inv[j] = 1.0 / dst[j + j * n]
-        for i in range(j + 1, n):
-            s = 0.0
-            for p in range(j, i):
-                s -= dst[i + p * n] * inv[p]
-            inv[i] = s / dst[i + i * n]
-        s = 0.0
-        for i in range(j, n):
-            s += fabs(inv[i])
-        norm_inv = max(norm_inv, s)
-    if not (norm_l > 0.0 and norm_inv > 0.0) or norm_l * norm_inv == INFINITY:
-        return 0.0
-    return 1.0 / (norm_l * norm_inv)
+    dtrcon(&one, &lo, &nonunit, &n, dst, &n, &rc, work, iwork, &info)
+    return rc
 
 
 cdef class Limits:
@@ -121,7 +112,8 @@ cdef class Limits:
     cdef readonly Py_ssize_t size
 
     def __init__(self, lower, upper, lower_hit, upper_hit):
-        arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (lower, upper, lower_hit, upper_hit)]
+        arrays = [np.array(x, dtype=np.float64, copy=True, order="C")
+                  for x in (lower, upper, lower_hit, upper_hit)]
         n = arrays[0].shape[0]
         for a in arrays:
             if a.ndim != 1 or a.shape[0] != n:
@@ -130,6 +122,11 @@ cdef class Limits:
         self.lo, self.up = _data(self.lower), _data(self.upper)
         self.lo_hit, self.up_hit = _data(self.lower_hit), _data(self.upper_hit)
         self.size = n
+        for a in arrays:
+            a.flags.writeable = False
+
+    def __reduce__(self):
+        return Limits, (self.lower, self.upper, self.lower_hit, self.upper_hit)
 
 
 cdef class FusedCore:
@@ -143,6 +140,7 @@ cdef class FusedCore:
     cdef readonly int nv, m, nb, k
     cdef readonly bint has_gram, has_lambda
     cdef readonly cnp.ndarray ainv_jt, dtd, lam_inv, jhat_t, lam_factor, gram_factor
+    cdef bint ready  # set by core() once every buffer is filled
     cdef double* buffer  # owned: the pattern of A, the passive rows of A and their factor
     cdef double* W
     cdef readonly Tree tree
@@ -154,8 +152,16 @@ cdef class FusedCore:
     cdef double* LB
     cdef double* AB
 
+    def __init__(self):
+        raise TypeError("a FusedCore is built by wbc._fused.core()")
+
     def __dealloc__(self):
         PyMem_Free(self.buffer)
+
+    cdef int _ready(self) except -1:
+        if not self.ready:
+            raise ValueError("this FusedCore was not built by core()")
+        return 0
 
     def ideal(self, force, tau0=None):
         """Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀) (Eq. 24–25 with the acceleration-energy weight; the
@@ -169,6 +175,7 @@ cdef class FusedCore:
             ValueError: G has no Cholesky factor (X rank deficient: the caller checks first), or
                 bad shapes.
         """
+        self._ready()
         if not self.has_gram:
             raise ValueError("X is rank deficient: no exact ideal torques")
         _check_vector(force, self.m, "force")
@@ -207,29 +214,6 @@ cdef class FusedCore:
                 out[j] += _at(t0, j)
         return tau
 
-    def transpose(self, force):
-        """Γ = Ĵᵀ F = (J*)ᵀ F (Eq. 8; Jᵀ F for a fixed base): k-vector, N or N·m."""
-        _check_vector(force, self.m, "force")
-        cdef int m = self.m, k = self.k, i, j
-        cdef double s
-        cdef cnp.ndarray f = <cnp.ndarray> force
-        cdef cnp.ndarray tau = _vector(k)
-        cdef double* out = _data(tau)
-        for j in range(k):
-            s = 0.0
-            for i in range(m):
-                s += self.JH[j + i * k] * _at(f, i)
-            out[j] = s
-        return tau
-
-    def task_acceleration(self, tau):
-        """ẍ = Y_aᵀ Γ (m): the task acceleration the actuated torques Γ (k) cause from rest with
-        no gravity (m/s² or rad/s²)."""
-        _check_vector(tau, self.k, "tau")
-        cdef cnp.ndarray out = _vector(self.m)
-        self._task_acceleration(<cnp.ndarray> tau, _data(out))
-        return out
-
     cdef void _task_acceleration(self, cnp.ndarray tau, double* out) noexcept:
         cdef int i, j, nv = self.nv, k = self.k
         cdef const double* ya = self.Y + self.nb
@@ -243,6 +227,7 @@ cdef class FusedCore:
     def produced_force(self, tau):
         """F = X Γ = Λ Y_aᵀ Γ (Eq. 23), by a solve with the factor of Λ⁻¹; None when Λ⁻¹ has no
         well-conditioned factor (the caller uses the pseudo-inverse)."""
+        self._ready()
         _check_vector(tau, self.k, "tau")
         if not self.has_lambda:
             return None
@@ -260,12 +245,13 @@ cdef class FusedCore:
         """M v_a (k): the actuated inertia M = Φ⁻¹ = A_aa − A_ab A_bb⁻¹ A_ba times actuated
         velocities (or rates) v_a (k), as w = A [0; v_a] (the sparse product) and
         M v_a = w_a − A_ab A_bb⁻¹ w_b."""
+        self._ready()
         _check_vector(v_a, self.k, "v_a")
         cdef int k = self.k, nv = self.nv, nb = self.nb, i, j, c, u
         cdef cnp.ndarray vv = <cnp.ndarray> v_a
         cdef const double* W = self.W
-        cdef const cnp.npy_intp* off = <const cnp.npy_intp*> cnp.PyArray_DATA(self.tree.offsets)
-        cdef const cnp.npy_intp* anc = <const cnp.npy_intp*> cnp.PyArray_DATA(self.tree.ancestors)
+        cdef const cnp.npy_intp* off = self.tree.off
+        cdef const cnp.npy_intp* anc = self.tree.anc
         cdef double* w = <double*> PyMem_Malloc(2 * nv * sizeof(double))
         if w == NULL:
             raise MemoryError()
@@ -298,13 +284,14 @@ cdef class FusedCore:
             PyMem_Free(w)
         return out
 
-    def finish(self, tau, Limits limits, bint saturate=True):
+    def finish(self, tau, Limits limits not None, bint saturate=True):
         """(applied, force, hit): the torques after saturation (a new array), the force they
         produce (Eq. 23; None without a factor of Λ⁻¹) and the indices (intp) of the limits hit.
 
         With ``saturate=False`` the caller knows ``tau`` is strictly within the limits: applied
         is a copy of ``tau`` and no limit is hit.
         """
+        self._ready()
         _check_vector(tau, self.k, "tau")
         if limits.size != self.k:
             raise ValueError("limits are not of the actuated size")
@@ -345,19 +332,21 @@ cdef class FusedCore:
         self._force(applied, _data(force))
         return applied, force, hit
 
-    def within(self, tau, Limits limits):
-        """True when every torque is strictly inside (lower_hit, upper_hit) and finite."""
+    def within(self, tau, Limits limits not None):
+        """True when every torque is strictly inside (lower_hit, upper_hit) and τ·τ is finite."""
+        self._ready()
         _check_vector(tau, self.k, "tau")
         if limits.size != self.k:
             raise ValueError("limits are not of the actuated size")
         cdef int j
-        cdef double x
+        cdef double x, ss = 0.0
         cdef cnp.ndarray t = <cnp.ndarray> tau
         for j in range(self.k):
             x = _at(t, j)
             if not (x < limits.up_hit[j] and x > limits.lo_hit[j]):
                 return False
-        return True
+            ss += x * x
+        return isfinite(ss)  # (as the pure path's test of τ·τ)
 
 
 cdef class Tree:
@@ -371,34 +360,67 @@ cdef class Tree:
     """
 
     cdef readonly int nv, size
-    cdef readonly cnp.ndarray parents, offsets, ancestors
+    cdef cnp.ndarray _parents
+    cdef cnp.npy_intp* off  # owned: offsets of the segments (nv + 1)
+    cdef cnp.npy_intp* anc  # owned: the coordinate of each segment entry (size)
 
     def __init__(self, parents):
-        par = np.ascontiguousarray(parents, dtype=np.intp)
-        n = par.shape[0]
-        if par.ndim != 1 or n < 1:
+        if self.off != NULL:
+            raise TypeError("a Tree is immutable: build a new one")
+        par = np.array(parents, dtype=np.intp, copy=True)
+        if par.ndim != 1 or par.shape[0] < 1:
             raise ValueError("parents must be a non-empty vector")
+        n = par.shape[0]
         for i in range(n):
             if not -1 <= par[i] < i:
                 raise ValueError("parents: every coordinate's parent must come before it (or be -1)")
         lists = []
         for c in range(n):
-            anc, i = [], par[c]
+            chain, i = [c], par[c]
             while i >= 0:
-                anc.append(i)
+                chain.append(i)
                 i = par[i]
-            lists.append(anc)
-        offsets = np.zeros(n + 1, dtype=np.intp)
-        offsets[1:] = np.cumsum([1 + len(x) for x in lists])
-        ancestors = np.full(offsets[n], -1, dtype=np.intp)  # entry 0 of a segment: c itself
-        for c, anc in enumerate(lists):
-            ancestors[offsets[c]] = c
-            ancestors[offsets[c] + 1:offsets[c + 1]] = anc
-        self.nv, self.size = n, int(offsets[n])
-        self.parents, self.offsets, self.ancestors = par, offsets, ancestors
+            lists.append(chain)
+        size = sum(len(x) for x in lists)
+        self.off = <cnp.npy_intp*> PyMem_Malloc((n + 1) * sizeof(cnp.npy_intp))
+        self.anc = <cnp.npy_intp*> PyMem_Malloc(size * sizeof(cnp.npy_intp))
+        if self.off == NULL or self.anc == NULL:
+            raise MemoryError()
+        cdef Py_ssize_t pos = 0
+        for c, chain in enumerate(lists):
+            self.off[c] = pos
+            for i in chain:  # entry 0 of a segment: c itself, then its ancestors
+                self.anc[pos] = i
+                pos += 1
+        self.off[n] = pos
+        self.nv, self.size = n, size
+        par.flags.writeable = False
+        self._parents = par
+
+    def __dealloc__(self):
+        PyMem_Free(self.off)
+        PyMem_Free(self.anc)
+
+    def __reduce__(self):
+        return Tree, (self._parents,)
+
+    @property
+    def parents(self):
+        """Parent coordinate of each coordinate (−1 at a root), read-only."""
+        return self._parents
+
+    @property
+    def offsets(self):
+        """Start of each coordinate's segment (nv + 1 entries; a copy)."""
+        return np.array([self.off[i] for i in range(self.nv + 1)], dtype=np.intp)
+
+    @property
+    def ancestors(self):
+        """Each segment's coordinates: the coordinate, then its ancestors root-wards (a copy)."""
+        return np.array([self.anc[i] for i in range(self.size)], dtype=np.intp)
 
 
-def core(a_upper, jacobian, Tree tree, int nb, dict cache, double lambda_rcond):
+def core(a_upper, jacobian, Tree tree not None, int nb, dict cache not None, double lambda_rcond):
     """Factor one state and fill ``cache`` (a TaskTerms ``__dict__``) with ``ainv_jt`` (Y),
     ``_ya``, ``_jhat_t`` (Ĵᵀ), ``_dtd`` (G), ``inverse_task_inertia`` (Λ⁻¹),
     ``_lambda_inv_factor`` (None when Λ⁻¹ is not positive definite or its factor's rcond is below
@@ -431,17 +453,17 @@ def core(a_upper, jacobian, Tree tree, int nb, dict cache, double lambda_rcond):
         raise ValueError("a_upper and jacobian must be NumPy arrays")
     cdef cnp.ndarray A = <cnp.ndarray> a_upper
     cdef cnp.ndarray J = <cnp.ndarray> jacobian
-    if cnp.PyArray_TYPE(A) != cnp.NPY_DOUBLE or cnp.PyArray_TYPE(J) != cnp.NPY_DOUBLE \
-            or cnp.PyArray_NDIM(A) != 2 or cnp.PyArray_NDIM(J) != 2:
-        raise ValueError("a_upper and jacobian must be 2-D float64 arrays")
+    if not _native_double(A) or not _native_double(J) or cnp.PyArray_NDIM(A) != 2 \
+            or cnp.PyArray_NDIM(J) != 2:
+        raise ValueError("a_upper and jacobian must be 2-D float64 arrays (native byte order, aligned)")
     cdef int nv = <int> cnp.PyArray_DIM(A, 0)
     cdef int m = <int> cnp.PyArray_DIM(J, 0)
     if cnp.PyArray_DIM(A, 1) != nv or cnp.PyArray_DIM(J, 1) != nv or not 1 <= m <= MAX_TASK \
             or not 0 <= nb < nv or tree.nv != nv:
         raise ValueError("shapes: a_upper nv × nv, jacobian m × nv with 1 ≤ m ≤ 6, 0 ≤ nb < nv, "
                          "a tree of nv coordinates")
-    cdef const cnp.npy_intp* off = <const cnp.npy_intp*> cnp.PyArray_DATA(tree.offsets)
-    cdef const cnp.npy_intp* anc = <const cnp.npy_intp*> cnp.PyArray_DATA(tree.ancestors)
+    cdef const cnp.npy_intp* off = tree.off
+    cdef const cnp.npy_intp* anc = tree.anc
     cdef int i, j, c, r, t, u, dep
     cdef double* y
     cdef double* z
@@ -617,6 +639,7 @@ def core(a_upper, jacobian, Tree tree, int nb, dict cache, double lambda_rcond):
     cache["_lambda_inv_factor"] = fc.lam_factor if fc.has_lambda else None
     cache["_gram"] = (fc.gram_factor, rc_g) if fc.has_gram else (None, 0.0)
     cache["_fused"] = fc
+    fc.ready = True
     return 0
 
 

@@ -73,8 +73,9 @@ class Controller:
         self.robot = robot
         self.task = task
         self.null_damping = float(null_damping)
-        self.lower = robot.torque_lower.copy()
-        self.upper = robot.torque_upper.copy()
+        self._lower = robot.torque_lower.copy()
+        self._upper = robot.torque_upper.copy()
+        self._lower.flags.writeable = self._upper.flags.writeable = False
         # a limit counts as hit within 1e-9 relative; infinite limits are never hit
         with np.errstate(invalid="ignore"):
             tol_u = 1e-9 * np.maximum(1.0, np.abs(self.upper))
@@ -84,6 +85,28 @@ class Controller:
         # the saturation of the compiled fast path (wbc._fused), None on the pure-Python path
         self._limits = None if _fused is None or self.lower.size != robot.num_actuated else \
             _fused.Limits(self.lower, self.upper, self._lower_hit, self._upper_hit)
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower torque limits (k; N or N·m), read-only: the saturation and the hit thresholds
+        are derived from them once (build a new controller for other limits)."""
+        return self._lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper torque limits (k; N or N·m), read-only (see ``lower``)."""
+        return self._upper
+
+    def _velocity(self, terms: TaskTerms, v) -> np.ndarray:
+        """v validated (nv, finite; None: zero), unless it is the terms' own (already checked)."""
+        if v is terms.v and v is not None:
+            return v
+        if v is None:
+            return np.zeros(self.robot.nv)
+        if type(v) is np.ndarray and v.dtype == _F64 and v.shape == self.robot._v_shape \
+                and isfinite(v.dot(v)):
+            return v
+        return self.robot.check_velocity(v)  # raises InvalidInputError with the reason
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
         """Null-space torque Γ₀ = −d · M v_a, None when d = 0.
@@ -96,6 +119,7 @@ class Controller:
             return None
         if terms.v is v:  # the state's own velocity: M v_a is computed once for all controllers
             return -self.null_damping * terms.actuated_momentum
+        v = self._velocity(terms, v)
         return -self.null_damping * terms.inertia_times(v[self.robot._index_a])
 
     def command(self, terms: TaskTerms, v: np.ndarray, force_desired: np.ndarray) -> Command:
@@ -136,25 +160,15 @@ class Controller:
         nd = self.null_damping
         if nd == 0.0:
             return lg, None
-        own = terms.v is v
-        mva = cache.get("actuated_momentum") if own else None
-        if mva is None:  # terms.inertia_times(v_a), inlined (M v_a through L_M)
-            if v is None:  # (zero without a velocity; else the general path decides)
-                return (lg, -nd * terms.actuated_momentum) if own else None
-            robot = self.robot
-            m = cache.get("actuated_inertia")
-            fused = cache.get("_fused")
-            if m is not None:
-                mva = m @ v[robot._index_a]
-            elif fused is not None and type(v) is np.ndarray and v.dtype == _F64 \
-                    and v.shape == robot._v_shape:
-                mva = fused.inertia_times(v[robot._index_a])
-            else:
-                nb = robot._nb
-                lm = terms.cholesky[nb:, nb:]
-                mva = lm @ (lm.T @ v[robot._index_a])
-            if own:  # the state's own velocity: shared by the controllers at this state
-                cache["actuated_momentum"] = mva
+        if terms.v is v:  # the state's own velocity: M v_a shared by the controllers at this state
+            mva = cache.get("actuated_momentum")
+            if mva is None:
+                mva = terms.actuated_momentum  # (zero without a velocity)
+        elif type(v) is np.ndarray and v.dtype == _F64 and v.shape == self.robot._v_shape \
+                and isfinite(v.dot(v)):
+            mva = terms.inertia_times(v[self.robot._index_a])
+        else:
+            return None  # the general path validates v (and raises with the reason)
         return lg, -nd * mva
 
     def _finish(self, terms: TaskTerms, tau: np.ndarray, elapsed: float, status: str,

@@ -192,7 +192,7 @@ def _ideal_exact(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarr
     core and ``lg`` is its factor of G.
     """
     fused = t.__dict__.get("_fused")
-    if fused is not None and lg is fused.gram_factor:
+    if fused is not None and lg is not None and lg is fused.gram_factor:
         return fused.ideal(force, tau0)
     # (ndarray.dot: the same products as @, bit for bit, without the matmul dispatch)
     xdd = t.inverse_task_inertia.dot(force)  # desired task acceleration Λ⁻¹ F

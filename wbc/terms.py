@@ -152,6 +152,13 @@ class TaskTerms:
         # of A and what is read off it, on demand)
         self._compiled = fast and robot._dof_tree is not None and self.jacobian.shape[0] <= 6
 
+    def __getstate__(self) -> dict:
+        """Pickling and copies: the compiled core (raw buffers) is left out; what it computed stays
+        in the cache, and the rest comes from the pure-Python code on demand."""
+        state = self.__dict__.copy()
+        state.pop("_fused", None)
+        return state
+
     def _core(self) -> None:
         """The terms every controller needs, at once (a floating or fixed base): L, C = L⁻¹Jᵀ,
         Y = A⁻¹Jᵀ = L⁻ᵀC, D = C_a, Λ⁻¹ = CᵀC, G = DᵀD and its factor, Ĵᵀ = L_M D."""
