@@ -388,3 +388,22 @@ def test_controller_limits_are_read_only():
         ctrl.lower = np.zeros(robot.num_actuated)
     with pytest.raises(ValueError):
         ctrl.upper[0] = 0.0
+
+
+@needs_compiled
+def test_the_rcond_estimate_is_lapacks():
+    """The compiled rcond of a Gram or Λ⁻¹ factor is LAPACK's dtrcon('1', 'L') estimate (Hager–
+    Higham), recomputed: the rank decisions of both paths are the same, not just close. 20 000
+    random lower triangular matrices of size 1–6, condition numbers up to ~1e12."""
+    from scipy.linalg.lapack import dtrcon
+
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(20_000):
+        n = int(rng.integers(1, 7))
+        L = np.tril(rng.normal(size=(n, n)) * np.exp(rng.normal(size=(n, n)) * rng.uniform(0, 6)))
+        d = np.abs(np.diag(L)) * np.exp(-rng.uniform(0, 25) * (rng.random(n) < 0.3)) + 1e-300
+        L[np.diag_indices(n)] = d
+        ref, _ = dtrcon(L, "1", "L")
+        worst = max(worst, abs(fused.trcon(L) - ref) / max(ref, 1e-300))
+    assert worst < 1e-10

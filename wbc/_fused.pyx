@@ -28,9 +28,8 @@ import numpy as np
 
 cimport numpy as cnp
 from cpython.mem cimport PyMem_Free, PyMem_Malloc
-from libc.math cimport isfinite, sqrt
+from libc.math cimport fabs, isfinite, sqrt
 from libc.string cimport memcpy
-from scipy.linalg.cython_lapack cimport dtrcon
 
 cnp.import_array()
 
@@ -84,19 +83,120 @@ cdef void _clean_upper(double* a, int n, int lda) noexcept:
 cdef double _factor_rcond(const double* src, double* dst, int n, int* ok) noexcept:
     """dst = lower Cholesky factor of the symmetric n × n ``src`` (column-major, strict upper
     zeroed; n ≤ MAX_TASK); ok = 1 on success, 0 when ``src`` is not positive definite. Returns
-    LAPACK's estimate (``dtrcon``, 1-norm) of the factor's reciprocal condition number: the same
-    estimator as the pure-Python path, so both make the same rank decisions."""
-    cdef double work[3 * MAX_TASK]
-    cdef int iwork[MAX_TASK]
-    cdef double rc = 0.0
-    cdef int info = 0
-    cdef char one = b'1', lo = b'L', nonunit = b'N'
+    the reciprocal 1-norm condition estimate of the factor by LAPACK's algorithm (:func:`_trcon`),
+    as the pure-Python path's ``dtrcon``: both paths make the same rank decisions."""
     if _dense_cholesky(src, n, dst, n):
         ok[0] = 0
         return 0.0
     ok[0] = 1
-    dtrcon(&one, &lo, &nonunit, &n, dst, &n, &rc, work, iwork, &info)
-    return rc
+    return _trcon(dst, n)
+
+
+cdef void _tri_solve(const double* L, int n, double* x, bint trans) noexcept:
+    """x ← L⁻¹ x (or L⁻ᵀ x) for the lower column-major n × n L."""
+    cdef int i, p
+    cdef double s
+    if not trans:
+        for i in range(n):
+            s = x[i]
+            for p in range(i):
+                s -= L[i + p * n] * x[p]
+            x[i] = s / L[i + i * n]
+    else:
+        for i in range(n - 1, -1, -1):
+            s = x[i]
+            for p in range(i + 1, n):
+                s -= L[p + i * n] * x[p]
+            x[i] = s / L[i + i * n]
+
+
+cdef inline double _asum(const double* x, int n) noexcept:
+    cdef double s = 0.0
+    cdef int i
+    for i in range(n):
+        s += fabs(x[i])
+    return s
+
+
+cdef inline int _iamax(const double* x, int n) noexcept:
+    cdef int i, j = 0
+    cdef double m = fabs(x[0])
+    for i in range(1, n):
+        if fabs(x[i]) > m:
+            m, j = fabs(x[i]), i
+    return j
+
+
+cdef double _trcon(const double* L, int n) noexcept:
+    """LAPACK's ``dtrcon('1', 'L', 'N')`` for a small lower triangular L (column-major n × n):
+    1 / (‖L‖₁ · est), with est Hager's and Higham's estimate of ‖L⁻¹‖₁ (``dlacn2``, at most 5
+    iterations) and the triangular solves of ``dlatrs`` without its overflow scaling (which never
+    applies to the factors here: their entries are far from the overflow threshold)."""
+    cdef double x[MAX_TASK]
+    cdef int isgn[MAX_TASK]
+    cdef double anorm = 0.0, est, estold, temp, s, altsgn
+    cdef int i, j, jlast, it, converged
+    for j in range(n):
+        anorm = max(anorm, _asum(L + j + j * n, n - j))
+    if not anorm > 0.0:
+        return 0.0
+    for i in range(n):
+        x[i] = 1.0 / n
+    _tri_solve(L, n, x, False)
+    if n == 1:
+        est = fabs(x[0])
+    else:
+        est = _asum(x, n)
+        for i in range(n):
+            x[i] = 1.0 if x[i] >= 0.0 else -1.0
+            isgn[i] = <int> x[i]
+        _tri_solve(L, n, x, True)
+        j = _iamax(x, n)
+        it = 2
+        while True:
+            for i in range(n):
+                x[i] = 0.0
+            x[j] = 1.0
+            _tri_solve(L, n, x, False)
+            estold = est
+            est = _asum(x, n)
+            converged = 1
+            for i in range(n):
+                if (1 if x[i] >= 0.0 else -1) != isgn[i]:
+                    converged = 0
+                    break
+            if converged or est <= estold:  # a repeated sign vector, or cycling
+                break
+            for i in range(n):
+                x[i] = 1.0 if x[i] >= 0.0 else -1.0
+                isgn[i] = <int> x[i]
+            _tri_solve(L, n, x, True)
+            jlast = j
+            j = _iamax(x, n)
+            if x[jlast] != fabs(x[j]) and it < 5:
+                it += 1
+                continue
+            break
+        altsgn = 1.0
+        for i in range(n):
+            x[i] = altsgn * (1.0 + <double> i / (n - 1))
+            altsgn = -altsgn
+        _tri_solve(L, n, x, False)
+        temp = 2.0 * (_asum(x, n) / (3 * n))
+        if temp > est:
+            est = temp
+    if est == 0.0 or not isfinite(est):
+        return 0.0
+    return (1.0 / anorm) / est
+
+
+def trcon(L):
+    """The rcond estimate of :func:`_trcon` for a lower triangular float64 matrix of size ≤ 6
+    (for tests against LAPACK's ``dtrcon``)."""
+    a = np.asfortranarray(L, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or not 1 <= a.shape[0] <= MAX_TASK:
+        raise ValueError("L must be a square matrix of size 1..6")
+    return _trcon(_data(a), a.shape[0])
 
 
 cdef class Limits:
