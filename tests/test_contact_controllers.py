@@ -170,3 +170,29 @@ def test_interrupted_run_counts_only_the_recorded_steps(standing):
         simulate(prepare(sc), "qp", recorder=rec)
     assert info.value.metrics.steps == rec.written == 17
     assert rec.summary["steps"] == "17"
+
+
+def test_qp_controllers_copy_and_pickle_mid_run(standing):
+    """A QP controller with a live ProxSuite problem deep-copies and pickles (multiprocessing):
+    the copy drops the backend problem and rebuilds it, and its next commands are the original's."""
+    import copy
+    import pickle
+
+    from wbc.controllers import QPControllerAdapter, make_controller
+
+    sc, robot, task, q, v = standing
+    slippery = [dataclasses.replace(c, friction=0.05) for c in sc.contacts]  # the cones bind
+    contact_qp = make_contact_controllers(["qp"], robot, task, slippery)["qp"]
+    free_qp = make_controller("qp", robot, task, 2.0)
+    warm_qp = QPControllerAdapter(robot, task, 2.0, shortcut=False)  # ProxSuite at every step
+    fd = np.array([0.0, 150.0, 0.0])
+    for ctrl in (contact_qp, free_qp, warm_qp):
+        first = ctrl.command(TaskTerms(robot, q, task, v), v, fd)
+        if ctrl is warm_qp:
+            assert ctrl.qp._qp is not None  # a live backend problem is held
+        for clone in (copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))):
+            assert clone.__dict__.get("qp") is not ctrl.__dict__.get("qp")
+            a = ctrl.command(TaskTerms(robot, q, task, v), v, 1.1 * fd)
+            b = clone.command(TaskTerms(clone.robot, q, task, v), v, 1.1 * fd)
+            np.testing.assert_allclose(b.tau, a.tau, rtol=1e-7, atol=1e-7 * np.abs(a.tau).max())
+        assert first.tau.shape == (robot.num_actuated,)

@@ -122,7 +122,7 @@ from .contact_terms import (
 )
 from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
 from .exceptions import InvalidInputError, RankDeficientError
-from .qp import _scale_into, _vector, limit_thresholds
+from .qp import _PersistentBackend, _scale_into, _vector, limit_thresholds
 from .robot import Robot, parse_torque_limits
 from .task import Task
 from .terms import DEFAULT_RCOND
@@ -260,7 +260,7 @@ class ContactQPMatrices:
         return max(box, cone, 0.0)
 
 
-class ContactQPController:
+class ContactQPController(_PersistentBackend):
     """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
 
     Build once per robot, task and contact set; call :meth:`solve` every control step (one

@@ -208,7 +208,28 @@ ABSURD_RATIO = 1e12
 """A secondary torque Γ₀ beyond this multiple of the torque limits is treated as invalid input (an
 immediate, flagged fallback) rather than sent to a solver that would only hit its iteration cap."""
 
-class QPController:
+class _PersistentBackend:
+    """Copies and pickles of a QP controller (``copy.deepcopy``, multiprocessing) leave out the
+    persistent ProxSuite problem and the ProxSuite module, which do not pickle: the copy rebuilds
+    its problem at its first backend call (a cold start there), the rest of its state (the
+    previous step's active set included) is copied."""
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_reimport_proxsuite"] = state.pop("_proxqp", None) is not None
+        state["_qp"] = None
+        if "_qp_dims" in state:
+            state["_qp_dims"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        reimport = state.pop("_reimport_proxsuite", False)
+        self.__dict__.update(state)
+        if reimport:
+            self._proxqp = _import_proxsuite()
+
+
+class QPController(_PersistentBackend):
     """Torque-limited QP controller: actuated torques that best produce an end-effector force.
 
     Build it once per robot and task, then call :meth:`solve` at every control step; the backend's
