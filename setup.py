@@ -2,12 +2,38 @@
 
 Everything else is in ``pyproject.toml``. The extension is optional: where it does not build
 (no C compiler), ``wbc`` installs and runs on its pure-Python path (``wbc.terms.COMPILED`` is
-False, ``wbc bench`` says so).
+False, ``wbc bench`` and the recordings say so).
 """
+
+import sys
 
 import numpy
 from Cython.Build import cythonize
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+
+class OptionalBuildExt(build_ext):
+    """Build the extension if the machine can; otherwise warn and install without it (setuptools'
+    own ``optional=True`` is not honoured by editable installs)."""
+
+    def run(self):
+        try:
+            super().run()
+        except Exception as exc:  # noqa: BLE001 - any compiler failure: the pure-Python path
+            self._warn(exc)
+
+    def build_extension(self, ext):
+        try:
+            super().build_extension(ext)
+        except Exception as exc:  # noqa: BLE001
+            self._warn(exc)
+
+    @staticmethod
+    def _warn(exc):
+        print(f"wbc: the compiled core wbc._fused did not build ({exc}); installing the "
+              "pure-Python path (about 2x slower per control step)", file=sys.stderr)
+
 
 extension = Extension(
     "wbc._fused",
@@ -15,7 +41,6 @@ extension = Extension(
     include_dirs=[numpy.get_include()],
     define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
     extra_compile_args=["-O2"],
-    optional=True,
 )
 
-setup(ext_modules=cythonize([extension], language_level=3))
+setup(ext_modules=cythonize([extension], language_level=3), cmdclass={"build_ext": OptionalBuildExt})
