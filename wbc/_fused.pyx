@@ -232,9 +232,10 @@ cdef class Limits:
 cdef class FusedCore:
     """The factors of one state (see the module doc); built by :func:`core`.
 
-    The arrays are the ones stored in the terms' cache (``cholesky``, ``_c_full``, ``ainv_jt``,
-    ``_dtd``, ``inverse_task_inertia``, ``_jhat_t``, the factors); they are never written after
-    :func:`core` returns.
+    Its arrays are the ones stored in the terms' cache (``ainv_jt``, ``_dtd``,
+    ``inverse_task_inertia``, ``_jhat_t``, the factors of Λ⁻¹ and G); it also owns a buffer with
+    the compact pattern of A, the passive rows of A and their Cholesky factor (for
+    :meth:`inertia_times`). Nothing is written after :func:`core` returns.
     """
 
     cdef readonly int nv, m, nb, k

@@ -160,7 +160,8 @@ class TaskTerms:
         return state
 
     def _core(self) -> None:
-        """The terms every controller needs, at once (a floating or fixed base): L, C = L⁻¹Jᵀ,
+        """The terms every controller needs, at once (a floating or fixed base). Compiled: Y, Λ⁻¹,
+        Ĵᵀ, G and the factors of Λ⁻¹ and G (:func:`wbc._fused.core`). Pure Python: L, C = L⁻¹Jᵀ,
         Y = A⁻¹Jᵀ = L⁻ᵀC, D = C_a, Λ⁻¹ = CᵀC, G = DᵀD and its factor, Ĵᵀ = L_M D."""
         if self._compiled:  # one compiled call (wbc._fused): no dense factor of A
             robot = self.robot
