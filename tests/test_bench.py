@@ -19,8 +19,14 @@ def test_capture_and_per_step_rows():
     assert len({s.tobytes() for s in states.q}) == 12
     rows = bench.bench_controllers(setup, states, warmup=2)
     labels = [r["controller"] for r in rows]
-    for name in (*bench.CONTROLLER_VARIANTS, bench.FLOOR, bench.FLOOR_AJ, bench.ALL_TERMS):
+    from wbc.terms import COMPILED
+
+    # the pure-Python baseline rows exist when there is a compiled core to compare against
+    variants = [v for v in bench.CONTROLLER_VARIANTS if COMPILED or not v.endswith(bench.PURE)]
+    for name in (*variants, bench.FLOOR, bench.FLOOR_AJ, bench.ALL_TERMS):
         assert name in labels
+    assert COMPILED or not any(label.endswith(bench.PURE) for label in labels)
+    assert setup.robot._dof_tree is not None or not COMPILED  # restored after the pure rows
     for r in rows:
         assert r["n"] == 12 and r["median_us"] > 0 and r["p99_us"] >= r["median_us"] * 0.999
     assert next(r for r in rows if r["controller"] == bench.FLOOR)["x_floor"] == 1.0
