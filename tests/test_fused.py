@@ -6,7 +6,7 @@ refusals of bad arguments. No timing is asserted (see ``wbc bench``)."""
 from __future__ import annotations
 
 import os
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import pinocchio as pin
@@ -309,7 +309,7 @@ def test_rank_decisions_match_the_pure_python_path():
         force = rng.normal(size=6)
         outcomes = []
         for pure in (False, True):
-            ctx = pure_python(robot) if pure else _nothing()
+            ctx = pure_python(robot) if pure else nullcontext()
             with ctx:
                 robot._terms_cache = None
                 try:
@@ -319,11 +319,6 @@ def test_rank_decisions_match_the_pure_python_path():
         assert (outcomes[0] is None) == (outcomes[1] is None)
         if outcomes[0] is not None:
             _close(outcomes[0], outcomes[1], 1e-6, "ideal torques")
-
-
-@contextmanager
-def _nothing():
-    yield
 
 
 @needs_compiled
@@ -370,7 +365,7 @@ def test_commands_validate_a_velocity_that_is_not_the_terms_own(name):
     q, v, _ = _state(robot, 4)
     force = np.array([0.5, 0.0, -1.0])
     for pure in (False, True):
-        with pure_python(robot) if pure else _nothing():
+        with pure_python(robot) if pure else nullcontext():
             ctrl = make_controller(name, robot, task, 3.0)
             terms = compute_terms(robot, q, task, v)
             for bad in (v[:-1], np.append(v, 0.0), np.where(np.arange(robot.nv) == 2, np.nan, v)):

@@ -27,6 +27,11 @@ _count = count_nonzero  # the C function (np.count_nonzero's wrapper costs ~0.5 
 _NO_HIT = np.zeros(0, dtype=np.intp)
 _F64 = np.dtype(np.float64)
 
+
+def _clean(x, shape: tuple[int, ...]) -> bool:
+    """x is a finite float64 array of this shape (x·x is finite only when every entry is)."""
+    return type(x) is np.ndarray and x.dtype == _F64 and x.shape == shape and isfinite(x.dot(x))
+
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the ideal mapping where X is rank deficient (singular configuration)."""
 
@@ -103,8 +108,7 @@ class Controller:
             return v
         if v is None:
             return np.zeros(self.robot.nv)
-        if type(v) is np.ndarray and v.dtype == _F64 and v.shape == self.robot._v_shape \
-                and isfinite(v.dot(v)):
+        if _clean(v, self.robot._v_shape):
             return v
         return self.robot.check_velocity(v)  # raises InvalidInputError with the reason
 
@@ -153,9 +157,7 @@ class Controller:
             terms._core()
             gram = cache["_gram"]
         lg = gram[0]
-        if lg is None or gram[1] < DEFAULT_RCOND or type(force) is not np.ndarray \
-                or force.dtype != _F64 or force.shape != (lg.shape[0],) \
-                or not isfinite(force.dot(force)):
+        if lg is None or gram[1] < DEFAULT_RCOND or not _clean(force, (lg.shape[0],)):
             return None
         nd = self.null_damping
         if nd == 0.0:
@@ -164,8 +166,7 @@ class Controller:
             mva = cache.get("actuated_momentum")
             if mva is None:
                 mva = terms.actuated_momentum  # (zero without a velocity)
-        elif type(v) is np.ndarray and v.dtype == _F64 and v.shape == self.robot._v_shape \
-                and isfinite(v.dot(v)):
+        elif _clean(v, self.robot._v_shape):
             mva = terms.inertia_times(v[self.robot._index_a])
         else:
             return None  # the general path validates v (and raises with the reason)
