@@ -122,7 +122,7 @@ from .contact_terms import (
 )
 from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
 from .exceptions import InvalidInputError, RankDeficientError
-from .qp import _PersistentBackend, _scale_into, _vector, limit_thresholds
+from .qp import _QPControllerBase, _scale_into, _vector, limit_thresholds
 from .robot import Robot, parse_torque_limits
 from .task import Task
 from .terms import DEFAULT_RCOND
@@ -260,7 +260,7 @@ class ContactQPMatrices:
         return max(box, cone, 0.0)
 
 
-class ContactQPController(_PersistentBackend):
+class ContactQPController(_QPControllerBase):
     """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
 
     Build once per robot, task and contact set; call :meth:`solve` every control step (one
@@ -336,16 +336,6 @@ class ContactQPController(_PersistentBackend):
         self._limit_hits = None  # (lower, upper, lo, hi): the thresholds of _at_limits, cached
         self._qp = None
         self._work = None  # (row key, working set) of the last polished or active-set step
-
-    @property
-    def torque_lower(self) -> np.ndarray:
-        """Lower torque limits in use (k; N or N·m)."""
-        return self._limits[0] if self._limits is not None else self.robot.torque_lower
-
-    @property
-    def torque_upper(self) -> np.ndarray:
-        """Upper torque limits in use (k; N or N·m)."""
-        return self._limits[1] if self._limits is not None else self.robot.torque_upper
 
     def reset(self) -> None:
         """Forget the persistent ProxSuite problem (re-initialised at the next solve)."""

@@ -208,11 +208,24 @@ ABSURD_RATIO = 1e12
 """A secondary torque Γ₀ beyond this multiple of the torque limits is treated as invalid input (an
 immediate, flagged fallback) rather than sent to a solver that would only hit its iteration cap."""
 
-class _PersistentBackend:
-    """Copies and pickles of a QP controller (``copy.deepcopy``, multiprocessing) leave out the
-    persistent ProxSuite problem and the ProxSuite module, which do not pickle: the copy rebuilds
-    its problem at its first backend call (a cold start there), the rest of its state (the
-    previous step's active set included) is copied."""
+class _QPControllerBase:
+    """What the QP controllers (:class:`QPController`, ``wbc.contact_qp.ContactQPController``)
+    share: the torque limits in use (``_limits``: None follows the robot) and their copies.
+
+    Copies and pickles (``copy.deepcopy``, multiprocessing) leave out the persistent ProxSuite
+    problem and the ProxSuite module, which do not pickle: the copy rebuilds its problem at its
+    first backend call (a cold start there); the rest of its state (the previous step's active
+    set included) is copied."""
+
+    @property
+    def torque_lower(self) -> np.ndarray:
+        """Lower torque limits in use (k; N or N·m)."""
+        return self._limits[0] if self._limits is not None else self.robot.torque_lower
+
+    @property
+    def torque_upper(self) -> np.ndarray:
+        """Upper torque limits in use (k; N or N·m)."""
+        return self._limits[1] if self._limits is not None else self.robot.torque_upper
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -229,7 +242,7 @@ class _PersistentBackend:
             self._proxqp = _import_proxsuite()
 
 
-class QPController(_PersistentBackend):
+class QPController(_QPControllerBase):
     """Torque-limited QP controller: actuated torques that best produce an end-effector force.
 
     Build it once per robot and task, then call :meth:`solve` at every control step; the backend's
@@ -349,16 +362,6 @@ class QPController(_PersistentBackend):
         self._backend_errors = errors
 
     # ------------------------------------------------------------------ limits
-    @property
-    def torque_lower(self) -> np.ndarray:
-        """Lower torque limits in use (k; N or N·m)."""
-        return self._limits[0] if self._limits is not None else self.robot.torque_lower
-
-    @property
-    def torque_upper(self) -> np.ndarray:
-        """Upper torque limits in use (k; N or N·m)."""
-        return self._limits[1] if self._limits is not None else self.robot.torque_upper
-
     def set_torque_limits(self, limits) -> None:
         """Replace the torque limits (same forms as the constructor; None: follow the robot)."""
         if limits is None:
