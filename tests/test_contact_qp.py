@@ -317,3 +317,24 @@ def test_cannot_hold_and_blocked_task_are_said(humanoid):
     ct = compute_contact_terms(robot, q, wbc.Task("left_foot"), FEET)
     held = np.clip(ct.holding_torques, qp.torque_lower, qp.torque_upper)
     assert np.array_equal(sol.tau, held) and sol.cone_margin > 0
+
+
+def test_active_set_message_says_where_it_started():
+    """The first binding solve starts from the rows the ideal torques violate (there is no
+    previous step), the next from the previous step's active set; the message says which."""
+    import dataclasses
+
+    from wbc.contact_plant import contact_initial_state
+    from wbc.scenario import load_scenario
+    from wbc.simulation import build_robot, scenario_task
+
+    sc = load_scenario("humanoid_standing_push")
+    robot, task = build_robot(sc), scenario_task(sc)
+    q, v = contact_initial_state(robot, sc)
+    slippery = [dataclasses.replace(c, friction=0.05) for c in sc.contacts]  # the cones bind
+    qp = ContactQPController(robot, task, slippery)
+    first = qp.solve(q, v, np.array([0.0, 150.0, 0.0]))
+    second = qp.solve(q, v, np.array([0.0, 151.0, 0.0]))
+    assert first.solver_status == second.solver_status == "active_set"
+    assert "rows the ideal torques violate" in first.message
+    assert "previous step's active set" in second.message

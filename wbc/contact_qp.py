@@ -471,8 +471,10 @@ class ContactQPController(_QPControllerBase):
             t_as = time.perf_counter()
             key = _row_key(mats)
             prev = self._work[1] if self._work is not None and self._work[0] == key else None
+            start_from = "the previous step's active set"
             if prev is None:
                 prev = _violated_rows(mats, ideal)
+                start_from = "the rows the ideal torques violate"
             out = _polish(mats, ideal, np.zeros(0), mats.G.shape[0], initial=prev)
             if out is not None:
                 self._work = (key, out[1])
@@ -480,8 +482,7 @@ class ContactQPController(_QPControllerBase):
                                     solver_status=ACTIVE_SET, iterations=out[2],
                                     solve_time=time.perf_counter() - t_as, polished=True,
                                     message="exact optimum of the active-set method warm-started "
-                                    "with the previous step's active set, KKT verified (ProxSuite "
-                                    "not run)")
+                                    f"with {start_from}, KKT verified (ProxSuite not run)")
         tau, status, solver_status, iters, elapsed, polished, message = self._run(mats, ideal)
         if status != _st.SOLVED:
             tau = self._fallback_torques(ct, ideal, lower, upper)
