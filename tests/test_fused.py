@@ -402,3 +402,25 @@ def test_the_rcond_estimate_is_lapacks():
         ref, _ = dtrcon(L, "1", "L")
         worst = max(worst, abs(fused.trcon(L) - ref) / max(ref, 1e-300))
     assert worst < 1e-10
+
+
+@needs_compiled
+def test_closed_loop_runs_agree_on_both_paths():
+    """A closed-loop run (the scenario's driver driving, every controller evaluated) follows the
+    same trajectory on the compiled and the pure-Python path: measured 3e-14 in (q, v) after 3 s
+    of space_arm_reach; asserted 1e-9 after 0.5 s."""
+    from wbc.bench import _CaptureRecorder
+    from wbc.scenario import load_scenario
+    from wbc.simulation import prepare, simulate
+
+    sc = load_scenario("space_arm_reach").with_duration(0.5)
+    runs = []
+    for pure in (False, True):
+        setup = prepare(sc, seed=0)
+        if pure:
+            setup.robot._dof_tree = None
+        cap = _CaptureRecorder()
+        simulate(setup, sc.driver, recorder=cap, run_name=sc.driver)
+        runs.append(np.hstack([np.array(cap.q), np.array(cap.v)]))
+    assert runs[0].shape == runs[1].shape and runs[0].shape[0] == 500
+    assert np.abs(runs[0] - runs[1]).max() < 1e-9
