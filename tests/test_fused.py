@@ -54,6 +54,15 @@ def pure_python(robot):
         robot._terms_cache = None
 
 
+def _compiled_terms(seed, n_joints, state_seed):
+    """A random floating-base robot and its terms at a random state, from the compiled core."""
+    robot, _ = random_robot(seed, root="free_flyer", n_joints=n_joints)
+    q = robot.random_configuration(np.random.default_rng(state_seed))
+    t = compute_terms(robot, q, wbc.Task("ee"))
+    t._core()
+    return robot, t
+
+
 def _state(robot, seed):
     rng = np.random.default_rng(seed)
     return robot.random_configuration(rng, position_range=0.5), rng.normal(size=robot.nv), rng
@@ -224,10 +233,7 @@ def test_tree_segments_follow_the_parents():
 
 @needs_compiled
 def test_bad_arguments_are_refused_not_read_out_of_bounds():
-    robot, _ = random_robot(2, root="free_flyer", n_joints=4)
-    q = robot.random_configuration(np.random.default_rng(0))
-    t = compute_terms(robot, q, wbc.Task("ee"))
-    t._core()
+    robot, t = _compiled_terms(2, 4, 0)
     core = t._fused
     tree = robot._dof_tree
     with pytest.raises(ValueError):
@@ -255,10 +261,7 @@ def test_bad_arguments_are_refused_not_read_out_of_bounds():
 @needs_compiled
 def test_strided_inputs_are_read_by_their_strides():
     """Forces and torques that are views (a column of a matrix) give the contiguous answer."""
-    robot, _ = random_robot(5, root="free_flyer", n_joints=6)
-    q = robot.random_configuration(np.random.default_rng(1))
-    t = compute_terms(robot, q, wbc.Task("ee"))
-    t._core()
+    robot, t = _compiled_terms(5, 6, 1)
     core = t._fused
     forces = np.random.default_rng(2).normal(size=(3, 4))
     taus = np.random.default_rng(3).normal(size=(core.k, 2))
@@ -323,10 +326,7 @@ def test_rank_decisions_match_the_pure_python_path():
 
 @needs_compiled
 def test_the_compiled_objects_refuse_misuse():
-    robot, _ = random_robot(2, root="free_flyer", n_joints=4)
-    q = robot.random_configuration(np.random.default_rng(0))
-    t = compute_terms(robot, q, wbc.Task("ee"))
-    t._core()
+    robot, t = _compiled_terms(2, 4, 0)
     core, k = t._fused, t._fused.k
     with pytest.raises(TypeError):
         core.finish(np.zeros(k), None)

@@ -72,14 +72,6 @@ cdef inline double _at(cnp.ndarray x, Py_ssize_t i) noexcept:
     return (<double*> (<char*> cnp.PyArray_DATA(x) + i * cnp.PyArray_STRIDE(x, 0)))[0]
 
 
-cdef void _clean_upper(double* a, int n, int lda) noexcept:
-    """Zero the strictly upper triangle of a column-major matrix (LAPACK's ``clean`` of potrf)."""
-    cdef int i, j
-    for j in range(1, n):
-        for i in range(j):
-            a[i + j * lda] = 0.0
-
-
 cdef double _factor_rcond(const double* src, double* dst, int n, int* ok) noexcept:
     """dst = lower Cholesky factor of the symmetric n × n ``src`` (column-major, strict upper
     zeroed; n ≤ MAX_TASK); ok = 1 on success, 0 when ``src`` is not positive definite. Returns

@@ -76,7 +76,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from .provenance import core_kind, git_commit, package_versions  # noqa: E402
+from .provenance import git_commit, package_versions  # noqa: E402
 
 # ---------------------------------------------------------------------------------- settings
 
@@ -1313,7 +1313,7 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
         "cpus": os.cpu_count(), "load_start": _loadavg(), "load_end": [],
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "versions": _versions(),
-        "platform": platform.platform(), "git": _git_commit(), "core": core_kind(),
+        "platform": platform.platform(), "git": _git_commit(),
     }
     config = {"steps": cfg.steps, "warmup": cfg.warmup, "robots": list(cfg.robots),
               "sweep_joints": list(cfg.sweep_joints), "sweep_states": cfg.sweep_states,

@@ -122,7 +122,7 @@ from .contact_terms import (
 )
 from .contacts import as_contacts, cone_row_scale, split_forces, stacked_cone
 from .exceptions import InvalidInputError, RankDeficientError
-from .qp import _QPControllerBase, _scale_into, _vector, limit_thresholds
+from .qp import _QPControllerBase, _scale_into, _vector, limit_thresholds, proxsuite_status
 from .robot import Robot, parse_torque_limits
 from .task import Task
 from .terms import DEFAULT_RCOND
@@ -557,19 +557,9 @@ class ContactQPController(_QPControllerBase):
                 res, out = strict.results, strict.results.info.status
                 iters += int(res.info.iter)
                 self.reset()  # the persistent QP was left in its infeasible state
-        name = out.name if hasattr(out, "name") else str(out)
-        if out == proxqp.QPSolverOutput.PROXQP_SOLVED:
-            status, message = _st.SOLVED, ""
-        elif out == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
-            status = _st.MAX_ITER
-            message = f"ProxSuite reached max_iter={qp.settings.max_iter} without converging"
-        elif out in (proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE,
-                     proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE):
-            status = _st.INFEASIBLE
-            message = ("infeasible: the contact cones and the torque limits cannot hold together "
-                       "(the robot would slip, tip or fall)")
-        else:
-            status, message = _st.SOLVER_ERROR, f"ProxSuite returned {name}"
+        status, name, message = proxsuite_status(
+            proxqp, qp, out, "infeasible: the contact cones and the torque limits cannot hold "
+            "together (the robot would slip, tip or fall)")
         if status != _st.SOLVED:
             self.reset()
             return None, status, name, iters, elapsed, False, message

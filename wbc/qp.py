@@ -706,19 +706,9 @@ class QPController(_QPControllerBase):
         elapsed = time.perf_counter() - t0
         results = qp.results
         info = results.info
-        out = info.status
-        name = out.name if hasattr(out, "name") else str(out)
-        if out == proxqp.QPSolverOutput.PROXQP_SOLVED:
-            status, message = _st.SOLVED, ""
-        elif out == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
-            status = _st.MAX_ITER
-            message = f"ProxSuite reached max_iter={qp.settings.max_iter} without converging"
-        elif out in (proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE,
-                     proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE):
-            status = _st.INFEASIBLE
-            message = "ProxSuite: the torque limits cannot hold the constraints (primal infeasible)"
-        else:
-            status, message = _st.SOLVER_ERROR, f"ProxSuite returned {name}"
+        status, name, message = proxsuite_status(
+            proxqp, qp, info.status,
+            "ProxSuite: the torque limits cannot hold the constraints (primal infeasible)")
         if status != _st.SOLVED and self.warm_start:
             self.reset()  # do not warm-start the next step from a failed solve
         x = np.array(results.x)
@@ -1758,6 +1748,20 @@ def _qpsolvers_status(name: str, sol) -> tuple[str, str, int]:
     if "max" in low and "iter" in low:
         return _st.MAX_ITER, raw, iterations
     return _st.SOLVER_ERROR, raw, iterations
+
+
+def proxsuite_status(proxqp, qp, out, infeasible: str) -> tuple[str, str, str]:
+    """(status, the backend's status name, message) of a ProxSuite solve that ended with ``out``;
+    ``infeasible`` is the message of a primal-infeasible problem (shared by both QP controllers)."""
+    name = out.name if hasattr(out, "name") else str(out)
+    if out == proxqp.QPSolverOutput.PROXQP_SOLVED:
+        return _st.SOLVED, name, ""
+    if out == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
+        return _st.MAX_ITER, name, f"ProxSuite reached max_iter={qp.settings.max_iter} without converging"
+    if out in (proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE,
+               proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE):
+        return _st.INFEASIBLE, name, infeasible
+    return _st.SOLVER_ERROR, name, f"ProxSuite returned {name}"
 
 
 def _import_proxsuite():

@@ -91,11 +91,11 @@ class Robot:
         # the terms are read off one Cholesky factor of A (passive coordinates first, or none)
         self._fast_terms = bool(self._contiguous or b.size == 0)
         self._last_task = None  # (task, frame id, Jacobian rows) of the last task of the terms
-        # parent coordinate of each coordinate (-1 at a root): the tree sparsity of A
-        self._dof_parents = np.array(self.data.parents_fromRow, dtype=np.intp)
-        from .terms import _fused  # (the compiled core's view of that sparsity, built once)
+        # the tree sparsity of A (the parent coordinate of each coordinate, -1 at a root) for the
+        # compiled core, built once
+        from .terms import _fused
 
-        self._dof_tree = None if _fused is None else _fused.Tree(self._dof_parents)
+        self._dof_tree = None if _fused is None else _fused.Tree(self.data.parents_fromRow)
 
     # ------------------------------------------------------------------ construction
     @classmethod

@@ -150,7 +150,7 @@ class TaskTerms:
         self._fast = fast = robot._fast_terms
         # the core in compiled code (Y, Λ⁻¹, Ĵᵀ, G and their factors; the dense Cholesky factor
         # of A and what is read off it, on demand)
-        self._compiled = fast and robot._dof_tree is not None and self.jacobian.shape[0] <= 6
+        self._compiled = fast and robot._dof_tree is not None
 
     def __getstate__(self) -> dict:
         """Pickling and copies: the compiled core (raw buffers) is left out; what it computed stays
