@@ -23,6 +23,7 @@ import numpy as np
 
 from wbc.bench import ENV_SET_FIRST
 from wbc.bench.default_env import bench_default_env, child_steps
+from wbc.bench.fuzz import DEFAULT_N, QUICK_N
 from wbc.bench.peer_placo import bench_placo
 from wbc.bench.peer_standing import bench_standing_peers
 from wbc.bench.pipeline import child, run_child, summarize_pipeline
@@ -49,11 +50,9 @@ __all__ = ["add_arguments", "config_from_args", "main", "run_bench"]
 # ---------------------------------------------------------------------------------- driver
 
 
-def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
-    """Everything in order; returns the report (also written as JSON by :func:`main`)."""
-    t_start = time.perf_counter()
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    machine = {
+def machine_info() -> dict[str, Any]:
+    """The machine, its load and the versions, for a report."""
+    return {
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "cpu": cpu_model(),
         "cpus": os.cpu_count(),
@@ -65,6 +64,13 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
         "platform": platform.platform(),
         "git": git_commit(),
     }
+
+
+def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> Report:
+    """Everything in order; returns the report (also written as JSON by :func:`main`)."""
+    t_start = time.perf_counter()
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    machine = machine_info()
     config = {
         "steps": cfg.steps,
         "warmup": cfg.warmup,
@@ -229,6 +235,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the top functions in µs per step",
     )
     p.add_argument(
+        "--fuzz",
+        type=int,
+        nargs="?",
+        const=0,
+        default=None,
+        metavar="N",
+        help="instead of the benchmark: the solve time of QPController and ContactQPController on "
+        f"N random, extreme and hostile inputs per robot (default {DEFAULT_N}, with --quick {QUICK_N}); "
+        "per robot CPU median/p99/max, calls over 2 ms, NaN, limit violations, statuses, the worst input",
+    )
+    p.add_argument(
+        "--fuzz-cases",
+        nargs="+",
+        metavar="CASE",
+        help="only these fuzz cases: qp:<robot> or contact_qp:<scenario> (default: all)",
+    )
+    p.add_argument(
+        "--fuzz-replay",
+        type=Path,
+        metavar="JSON",
+        help="solve the worst inputs of a --fuzz report again (after the input before each); print the times",
+    )
+    p.add_argument(
         "--py-spy",
         default=None,
         metavar="PATH",
@@ -300,6 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     cfg = config_from_args(args)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    if args.fuzz is not None or args.fuzz_replay is not None:
+        return _main_fuzz(args, cfg)
     if args.profile:
         spy = args.py_spy or shutil.which("py-spy")
         if spy is None:
@@ -325,3 +356,57 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = write_json(rep, cfg.json_path or cfg.out_dir / f"bench-{stamp}.json")
     print(f"\nJSON: {path}")
     return 0
+
+
+def _main_fuzz(args: argparse.Namespace, cfg: BenchConfig) -> int:
+    """``--fuzz [N]`` and ``--fuzz-replay JSON``: tables on stdout, the report as JSON."""
+    from wbc.bench import fuzz
+    from wbc.exceptions import WbcError
+
+    def log(s: str) -> None:
+        print(s, file=sys.stderr, flush=True)
+
+    try:
+        cases = [fuzz.case_by_name(c) for c in args.fuzz_cases] if args.fuzz_cases else None
+        if args.fuzz_replay is not None:
+            rows = fuzz.replay(args.fuzz_replay, [c.name for c in cases or ()])
+            print(fuzz.format_replay(rows))
+            return 0
+        n = args.fuzz or (QUICK_N if cfg.quick else DEFAULT_N)
+        machine = machine_info()
+        t0 = time.perf_counter()
+        results = fuzz.run_fuzz(n, cfg.seed, cases, log=log)
+    except WbcError as exc:
+        print(f"wbc bench: error: {exc}", file=sys.stderr)
+        return 2
+    machine["load_end"] = loadavg()
+    config = {
+        "n": n,
+        "seed": cfg.seed,
+        "cases": [r.case.name for r in results],
+        "wall_s": time.perf_counter() - t0,
+    }
+    doc = fuzz.fuzz_document(results, config, machine)
+    print(fuzz.format_fuzz(doc["results"]))
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = write_doc(
+        doc, cfg.json_path or cfg.out_dir / f"bench-fuzz-{stamp}.json", unique=cfg.json_path is None
+    )
+    print(f"\nJSON: {path}")
+    return 0
+
+
+def write_doc(doc: dict[str, Any], path: Path, *, unique: bool = False) -> Path:
+    """Write ``doc`` as JSON through :func:`wbc.util.outputs.create_output` (a default name is
+    made unique; a name given is replaced); returns the path written."""
+    from wbc.util.outputs import create_output
+
+    data = json.dumps(doc, indent=1, default=_json_default).encode()
+    out = create_output(path, replace=not unique, unique=unique, what="benchmark report")
+    try:
+        assert out.file is not None
+        out.file.write(data)
+    except BaseException:
+        out.discard()
+        raise
+    return out.commit()

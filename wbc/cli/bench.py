@@ -20,7 +20,7 @@ def _register(sub) -> None:
         "bytes/step, peak RSS); the replay conversion; placo's DynamicsSolver in its own venv. "
         "Runs with OPENBLAS_NUM_THREADS=1 (in a child process if needed), and the per-step rows "
         "again in a default environment next to it. About 4-6 minutes; "
-        "--quick about 1.",
+        "--quick about 1. --fuzz instead times the QP controllers on random, extreme and hostile inputs.",
     )
     add_arguments(p)
     p.set_defaults(func=_cmd_bench)
@@ -53,11 +53,14 @@ def _argv_from(args) -> list[str]:
     ):
         if getattr(args, flag, False):
             out.append("--" + flag.replace("_", "-"))
-    for opt in ("steps", "placo_venv", "out_dir", "json", "seed", "py_spy"):
+    fuzz = getattr(args, "fuzz", None)
+    if fuzz is not None:
+        out += ["--fuzz"] + ([str(fuzz)] if fuzz else [])
+    for opt in ("steps", "placo_venv", "out_dir", "json", "seed", "py_spy", "fuzz_replay"):
         val = getattr(args, opt, None)
         if val is not None:
             out += ["--" + opt.replace("_", "-"), str(val)]
-    for opt in ("robots", "pipeline_durations"):
+    for opt in ("robots", "pipeline_durations", "fuzz_cases"):
         val = getattr(args, opt, None)
         if val:
             out += ["--" + opt.replace("_", "-"), *map(str, val)]
