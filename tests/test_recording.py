@@ -21,11 +21,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wbc.exceptions import InvalidInputError, InvalidRecordingError, RecordingError
+from wbc.exceptions import InvalidInputError, InvalidRecordingError, OutputError, RecordingError
 from wbc.logs.mcap_scan import scan_recording
 from wbc.logs.reader import read_recording
 from wbc.logs.recorder import Recorder
 from wbc.logs.samples import ControllerSample, LinkPose, LinkPoses, PlantSample
+from wbc.util.outputs import partial_path
 
 REPO = Path(__file__).resolve().parents[1]
 CONTROLLERS = ["ideal", "generalized_transpose", "qp"]
@@ -460,10 +461,11 @@ _CHILD = textwrap.dedent("""
 
 @pytest.mark.slow
 def test_sigkilled_writer_leaves_a_recoverable_file(tmp_path):
-    p = tmp_path / "killed.mcap"
+    final = tmp_path / "killed.mcap"
+    p = partial_path(final)  # where a killed writer leaves its data (wbc.util.outputs)
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
-        [sys.executable, "-c", _CHILD.format(tests=str(REPO / "tests"), path=str(p))],
+        [sys.executable, "-c", _CHILD.format(tests=str(REPO / "tests"), path=str(final))],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         env=env,
@@ -487,6 +489,7 @@ def test_sigkilled_writer_leaves_a_recoverable_file(tmp_path):
         proc.wait(timeout=30)
         proc.stdout.close()
         proc.stderr.close()
+    assert not final.exists()  # never a half-written file under the final name
     r = read_recording(p)
     assert not r.complete and r.problem
     first, second = r.runs["first"], r.runs["second"]
@@ -584,6 +587,68 @@ def test_an_mcap_that_is_not_a_wbc_recording_raises(tmp_path):
     with pytest.raises(InvalidRecordingError, match="not a wbc recording"):
         read_recording(p)
     assert "/x" in __import__("wbc.logs.inspect").logs.inspect.inspect_recording(p)
+
+
+# ------------------------------------------------------------------ never clobbered
+
+
+def test_an_existing_file_is_refused_and_left_untouched(tmp_path):
+    p = tmp_path / "taken.mcap"
+    p.write_bytes(b"precious")
+    with pytest.raises(OutputError, match="exists"):
+        Recorder(p, urdf_text=chain_urdf(4), metadata={})
+    assert p.read_bytes() == b"precious"
+    assert sorted(tmp_path.iterdir()) == [p]  # no .partial left by the refused recorder
+
+
+def test_overwrite_replaces_the_file_only_when_the_recording_is_complete(tmp_path):
+    p = tmp_path / "again.mcap"
+    p.write_bytes(b"old")
+    rec = Recorder(p, urdf_text=chain_urdf(4), metadata={}, overwrite=True)
+    rec.begin_run("r", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+    for k in range(20):
+        rec.write_step("r", k * 1e-3, **step_values(0, k))
+    assert p.read_bytes() == b"old"  # untouched while the recording is written
+    assert rec.partial_path == partial_path(p) and rec.partial_path.exists()
+    rec.close()
+    assert read_recording(p).runs["r"].n_steps == 20
+    assert not partial_path(p).exists()
+    assert write_recording(p, runs=("a",), steps=5, overwrite=True) == p
+    assert list(read_recording(p).runs) == ["a"]
+
+
+def test_a_recorder_never_closed_leaves_its_chunks_readable_under_the_partial_name(tmp_path):
+    """A crash (the process dies before close): the steps of every complete chunk are in
+    ``<path>.partial``, readable, and nothing is under the final name."""
+    p = tmp_path / "crash.mcap"
+    rec = Recorder(p, urdf_text=chain_urdf(4), metadata={}, chunk_size=4096)
+    rec.begin_run("r", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+    for k in range(400):
+        rec.write_step("r", k * 1e-3, **step_values(0, k))
+    assert not p.exists()
+    r = read_recording(rec.partial_path)
+    assert not r.complete and r.problem
+    n = r.runs["r"].n_steps
+    assert 300 < n <= 400  # every complete chunk (a 4 KiB chunk holds a few tens of steps)
+    np.testing.assert_array_equal(r.runs["r"].plant["q"][n - 1], step_values(0, n - 1)["plant"].q)
+    rec.close()  # (the crash did not happen after all: the file gets its name)
+    assert read_recording(p).runs["r"].n_steps == 400
+
+
+def test_a_unique_name_takes_the_next_free_one_and_partials_of_killed_runs_are_kept(tmp_path):
+    p = tmp_path / "run.mcap"
+    p.write_bytes(b"first")
+    partial_path(p).write_bytes(b"left by a killed run")
+    with Recorder(p, urdf_text=chain_urdf(4), metadata={}, unique=True) as rec:
+        rec.begin_run("r", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+    assert rec.path == tmp_path / "run-2.mcap" and read_recording(rec.path).complete
+    assert p.read_bytes() == b"first" and partial_path(p).read_bytes() == b"left by a killed run"
+    with Recorder(tmp_path / "x.mcap", urdf_text=chain_urdf(4), metadata={}) as rec:
+        (tmp_path / "x.mcap").write_bytes(b"someone else")  # the name is taken meanwhile
+        with pytest.raises(OutputError, match="created by someone else"):
+            rec.close()
+    assert (tmp_path / "x.mcap").read_bytes() == b"someone else"
+    assert read_recording(rec.partial_path).complete  # the data stays in the .partial file
 
 
 # --------------------------------------------------------------------------- fail early

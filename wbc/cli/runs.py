@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import math
-from contextlib import contextmanager
 from pathlib import Path
 
 from wbc.cli.registry import print_table, register_command
@@ -167,7 +166,7 @@ def execute(scenario_ref: str, drivers: list[str], args, what: str) -> int:
                 key="controllers",
             )
     setup = prepare(scenario, seed=args.seed)  # every error before anything is written
-    from wbc.util.outputs import check_output, create_output
+    from wbc.util.outputs import check_output
 
     inputs = run_inputs(setup)
     force = bool(getattr(args, "force", False))
@@ -183,18 +182,18 @@ def execute(scenario_ref: str, drivers: list[str], args, what: str) -> int:
     attachments = _mesh_attachments(setup.robot) if getattr(args, "embed_meshes", False) else {}
     results = []
     quiet = args.quiet
-    pending = create_output(
-        out, replace=force, unique=not args.out, inputs=inputs, what="recording", open_file=False
+    # written to <out>.partial, named when finalized (also after Ctrl-C or an error of the run; a
+    # write error leaves the .partial file, which the message names); nothing left if this raises
+    rec = Recorder(
+        out,
+        urdf_text=setup.robot.urdf_text or "",
+        metadata=metadata,
+        attachments=attachments,
+        overwrite=force,
+        unique=not args.out,
     )
     try:
-        rec = Recorder(
-            pending.partial, urdf_text=setup.robot.urdf_text or "", metadata=metadata, attachments=attachments
-        )
-    except BaseException:
-        pending.discard()  # nothing was recorded
-        raise
-    try:
-        with _finalized(rec, pending):
+        with rec:
             for d in drivers:
                 show = not quiet and scenario.steps * scenario.dt > 1.0
                 with progress_bar(
@@ -215,9 +214,9 @@ def execute(scenario_ref: str, drivers: list[str], args, what: str) -> int:
                         raise
     except RunInterrupted:
         print_metrics(results, wide=args.wide)
-        print(f"interrupted: recording finalized at {pending.final}")
+        print(f"interrupted: recording finalized at {rec.path}")
         raise
-    out = pending.final
+    out = rec.path
     if not quiet:
         print(
             f"scenario {scenario.name}: {scenario.steps} steps of {scenario.dt * 1e3:g} ms, "
@@ -228,24 +227,6 @@ def execute(scenario_ref: str, drivers: list[str], args, what: str) -> int:
     print(f"recording: {out}")
     print(f"replay:    wbc replay {out}")
     return 0
-
-
-@contextmanager
-def _finalized(rec, pending):
-    """Close the recorder, then give the recording its final name (also after Ctrl-C or an
-    error: a finalized recording is complete). A write error leaves the ``.partial`` file."""
-    from wbc.exceptions import RecordingError
-
-    try:
-        with rec:
-            yield
-    except RecordingError:
-        raise  # the data stays in the .partial file, which the message names
-    except BaseException:
-        if rec.closed:
-            pending.commit()
-        raise
-    pending.commit()
 
 
 def _mesh_attachments(robot) -> dict[str, bytes]:

@@ -25,13 +25,24 @@ Usage::
                            controllers=[ControllerSample(...), ...])
         rec.end_run("qp", {"rms_error_m": "0.0012"})
 
+Never clobbered, never half-written under its name: as every output of wbc
+(:mod:`wbc.util.outputs`), an existing file at ``path`` is refused (:class:`~wbc.exceptions.OutputError`)
+unless ``overwrite=True``; the data is written to ``<path>.partial``, created exclusively in the
+target folder (``<path>.2.partial``, … when a killed run left one), and :meth:`Recorder.close`
+gives the finalized file its name (a hard link that the kernel refuses when the name was taken
+meanwhile, or with ``overwrite`` a rename). ``unique=True`` (default names of ``wbc run``) takes
+``<stem>-2<suffix>``, ``-3``, … when the name is taken.
+
 Crash safety: data is written in zstd-compressed chunks of at most ``chunk_size`` bytes that
 span less than ``max_chunk_seconds`` of simulation time (and of wall-clock time); each chunk is
-handed to the operating system as soon as it is complete, so a killed process loses at most the
-last chunk in progress. All messages of one step always land in the same chunk. A
-KeyboardInterrupt inside the ``with`` block finalizes the file (summary and footer) before it
-propagates; while the recorder is open, SIGINT is deferred during the few microseconds in which
-the writer's buffers are inconsistent."""
+handed to the operating system as soon as it is complete, so a killed process (or a recorder
+never closed) loses at most the last chunk in progress, and every complete chunk stays readable
+in the ``.partial`` file (:attr:`Recorder.partial_path`; ``wbc inspect`` and ``wbc replay`` read
+it). After a write error (disk full) the file keeps that name too. All messages of one step
+always land in the same chunk. A KeyboardInterrupt (or any other exception) inside the ``with``
+block finalizes the file (summary and footer) and gives it its name before it propagates; while
+the recorder is open, SIGINT is deferred during the few microseconds in which the writer's
+buffers are inconsistent, and while the file is committed."""
 
 from __future__ import annotations
 
@@ -49,7 +60,7 @@ from typing import Any
 import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
-from wbc.exceptions import InvalidInputError, RecordingError
+from wbc.exceptions import InvalidInputError, OutputError, RecordingError
 from wbc.logs import schema as records_schema
 from wbc.logs.encoders import (
     F8,
@@ -82,6 +93,7 @@ from wbc.logs.samples import (
     topic_plant,
     topic_tf,
 )
+from wbc.util.outputs import PendingOutput, create_output
 
 __all__ = ["Recorder"]
 
@@ -194,24 +206,6 @@ def _contacts_metadata(contacts: list[tuple[str, int, float | None]]) -> dict[st
     }
 
 
-def _prepare_output(path: pathlib.Path) -> None:
-    if path.exists() and path.is_dir():
-        raise RecordingError(
-            f"cannot record to {str(path)!r}: it is a directory; give a file name such as run.mcap"
-        )
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise RecordingError(
-            f"cannot create the output directory {str(parent)!r} for the recording: {e.strerror or e}"
-        ) from e
-    if not parent.is_dir():
-        raise RecordingError(f"cannot record to {str(path)!r}: {str(parent)!r} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise RecordingError(f"cannot record to {str(path)!r}: the directory {str(parent)!r} is not writable")
-
-
 def _now_utc() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
@@ -234,9 +228,11 @@ class Recorder:
     """Writes runs to an MCAP file. A context manager; see the module docstring.
 
     Args:
-        path: output file, written directly (a killed process leaves the partial file there).
-            Its directory is created if needed. Raises :class:`RecordingError` at once when the
-            file cannot be created.
+        path: output file. The data goes to ``<path>.partial`` (:attr:`partial_path`) until
+            :meth:`close` gives it this name; a killed process leaves it there, readable. Its
+            directory is created if needed. Raises :class:`RecordingError` at once when the file
+            cannot be created, :class:`~wbc.exceptions.OutputError` (a ``RecordingError``) when
+            ``path`` exists (without ``overwrite``) or is a directory, FIFO or device.
         urdf_text: the robot's URDF, written on ``/robot_description`` at log_time 0.
         metadata: static metadata, written as MCAP metadata records right away: name ->
             {key: value} (strings only), e.g. ``{"scenario": {"name": ..., "toml": ...}}``.
@@ -247,6 +243,10 @@ class Recorder:
         attachments: files stored as MCAP attachments, name -> content (``wbc run
             --embed-meshes``: the URDF's mesh files under their URDF reference, media type by
             suffix), written before the first message.
+        overwrite: an existing file at ``path`` is replaced when the recording is closed (it is
+            left untouched until then).
+        unique: ``path`` is a default name: when it is taken, ``<stem>-2<suffix>``, ``-3``, …
+            (the name chosen is :attr:`path` after :meth:`close`).
     """
 
     def __init__(
@@ -258,9 +258,12 @@ class Recorder:
         chunk_size: int = 256 * 1024,
         max_chunk_seconds: float = 1.0,
         attachments: Mapping[str, bytes] | None = None,
+        overwrite: bool = False,
+        unique: bool = False,
     ):
         self.path = pathlib.Path(path)
         self._closed = True  # until the file is open
+        self._failed = False  # a write raised: the data stays under the .partial name
         if not isinstance(urdf_text, str):
             raise InvalidInputError("urdf_text must be a str (the URDF XML)")
         if not isinstance(chunk_size, int) or chunk_size < 1024:
@@ -287,11 +290,12 @@ class Recorder:
                 raise InvalidInputError(f"metadata name {name!r} is reserved for the recorder")
             static_md[name] = _check_str_dict(f"metadata[{name!r}]", md)
 
-        _prepare_output(self.path)
-        try:
-            self._fh = open(self.path, "wb")  # closed in close()
-        except OSError as e:
-            raise RecordingError(f"cannot create the recording {str(self.path)!r}: {e.strerror or e}") from e
+        self._out: PendingOutput = create_output(
+            self.path, replace=bool(overwrite), unique=bool(unique), what="recording"
+        )
+        self.path = self._out.final
+        self._fh = self._out.file  # closed in close()
+        assert self._fh is not None
 
         self._chunk_size = chunk_size
         self._max_chunk_ns = int(max_chunk_seconds * 1e9)
@@ -347,19 +351,21 @@ class Recorder:
             w.add_message(ch, 0, data, 0, 0)
             self._chunk_bytes = len(data) + MSG_OVERHEAD
             self._flush_chunk()
-        except OSError as e:
-            try:
-                self._fh.close()
-            except OSError:
-                pass  # the buffer cannot be flushed either (disk full)
-            try:
-                if self.path.stat().st_size == 0:
-                    self.path.unlink()  # nothing readable was written: leave no empty file
-            except OSError:
-                pass
-            raise RecordingError(f"cannot write the recording {str(self.path)!r}: {e.strerror or e}") from e
+        except BaseException as e:
+            self._out.discard()  # nothing readable was written (disk full, Ctrl-C): leave no file
+            if not isinstance(e, OSError):
+                raise
+            raise RecordingError(
+                f"cannot write the recording {str(self._out.partial)!r}: {e.strerror or e}"
+            ) from e
         self._closed = False
         self._install_sigint()
+
+    @property
+    def partial_path(self) -> pathlib.Path:
+        """Where the data is written until :meth:`close` gives the file its name
+        (``<path>.partial``); a killed process, or a write error, leaves it there."""
+        return self._out.partial
 
     # ---- context manager
 
@@ -529,7 +535,8 @@ class Recorder:
                 self._flush_chunk()
                 w.add_metadata(f"run/{run}/contacts", _contacts_metadata(contact_list))
         except OSError as e:
-            raise RecordingError(f"writing {str(self.path)!r} failed: {e.strerror or e}") from e
+            self._failed = True
+            raise RecordingError(f"writing {str(self._out.partial)!r} failed: {e.strerror or e}") from e
         finally:
             self._leave_critical()
         self._runs[run] = st
@@ -684,7 +691,8 @@ class Recorder:
             st.steps += 1
             st.t_last_ns = t_ns
         except OSError as e:
-            raise RecordingError(f"writing {str(self.path)!r} failed: {e.strerror or e}") from e
+            self._failed = True
+            raise RecordingError(f"writing {str(self._out.partial)!r} failed: {e.strerror or e}") from e
         finally:
             self._leave_critical()
 
@@ -712,7 +720,8 @@ class Recorder:
             self._writer.flush()
             os.fsync(self._fh.fileno())
         except OSError as e:
-            raise RecordingError(f"writing {str(self.path)!r} failed: {e.strerror or e}") from e
+            self._failed = True
+            raise RecordingError(f"writing {str(self._out.partial)!r} failed: {e.strerror or e}") from e
         finally:
             del self._runs[st.name]
             self._ended.add(st.name)
@@ -743,14 +752,21 @@ class Recorder:
             self._fh.flush()
             os.fsync(self._fh.fileno())
         except OSError as e:
-            error = error or RecordingError(f"finalizing {str(self.path)!r} failed: {e.strerror or e}")
+            error = error or RecordingError(
+                f"finalizing {str(self._out.partial)!r} failed: {e.strerror or e}"
+            )
             error.__cause__ = e
         finally:
-            self._critical = False
             try:
-                self._fh.close()
-            except OSError as e:
-                error = error or RecordingError(f"closing {str(self.path)!r} failed: {e.strerror or e}")
+                self._out.release()
+            except OutputError as e:
+                error = error or e
+            if error is None and not self._failed:
+                try:
+                    self.path = self._out.commit()  # the finalized file gets its name
+                except OutputError as e:
+                    error = e  # the data stays in the .partial file, which the message names
+            self._critical = False
             self._restore_sigint()
             self._closing = False
             pending, self._pending_signal = self._pending_signal, None
