@@ -138,6 +138,65 @@ def test_an_interrupt_during_start_up_ends_with_one_line_and_no_partial_file(tmp
         assert read_recording(out).complete
 
 
+def _caught(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` has a handler for ``signum`` (the SigCgt mask of /proc)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(mask >> (signum - 1) & 1)
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc (Linux)")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_the_moment_the_handlers_are_in_place_gives_one_line_and_its_status(tmp_path, signum):
+    """As early as a signal can be handled: polled from /proc, it arrives while the modules still
+    load (hundreds of ms before the command's own error handling), and ends with one line and
+    128 + the signal number (the interpreter's own exit after a KeyboardInterrupt was -2 for
+    every signal). SIGINT's mask bit is set by Python itself: its handler is in place with
+    SIGTERM's, installed right after it."""
+    out = tmp_path / "r.mcap"
+    proc = _start(out)
+    marker = signal.SIGTERM if signum == signal.SIGINT else signum
+    deadline = time.monotonic() + TIMEOUT
+    while not _caught(proc.pid, marker) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.0002)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 128 + signum, err
+    _check_stderr(err, signum)
+    assert not out.exists() and not partial_path(out).exists()
+
+
+_SPY = """
+import json, signal, sys
+sys.argv = ["wbc", "--help"]  # the console script's argv: this is the wbc command
+before = set(sys.modules)
+real, seen = signal.signal, {}
+def spy(signum, handler):
+    seen.setdefault(int(signum), sorted(set(sys.modules) - before))
+    return real(signum, handler)
+signal.signal = spy
+import wbc.cli
+print(json.dumps({str(k): v for k, v in seen.items()}))
+"""
+
+
+def test_the_stop_handlers_are_installed_before_anything_else_is_imported():
+    """The first thing ``import wbc`` does in the ``wbc`` command: the handlers, with nothing but
+    the signal module and the three small modules on the way loaded first (not NumPy,
+    Pinocchio, typing or threading)."""
+    res = subprocess.run(
+        [sys.executable, "-c", _SPY], capture_output=True, text=True, env=ENV, timeout=TIMEOUT
+    )
+    assert res.returncode == 0, res.stderr
+    seen = __import__("json").loads(res.stdout)
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        new = set(seen[str(int(signum))])
+        assert new <= {"wbc", "wbc._startup", "wbc.util", "wbc.util.signals", "signal", "_signal"}, new
+
+
 @pytest.mark.slow
 def test_a_closed_stdout_ends_quietly(tmp_path):
     proc = subprocess.Popen(

@@ -6,11 +6,16 @@ which its buffers are inconsistent); the run stops, its recording is finalized a
 prints one line and exits with 128 + the signal number. Every later signal is ignored, so that a
 burst of Ctrl-C (or a SIGTERM after a SIGINT) cannot interrupt the finalization or the clean-up.
 
-:func:`install_for_cli` is called by ``wbc/__init__.py`` before anything heavy is imported, and
-does something only when this process is the ``wbc`` command (``wbc …`` or ``python -m wbc …``):
-a library user's signal handlers are never touched. Then a signal during start-up (while
-Pinocchio loads) also ends with one line instead of a traceback. A signal the parent process
-set to be ignored (``nohup`` for SIGHUP, a non-interactive shell's ``&`` for SIGINT) stays ignored.
+:func:`install_for_cli` is the first statement of ``wbc/__init__.py``, which the console
+script (``wbc.cli:main``) and ``python -m wbc`` import first; this module imports nothing but
+:mod:`os`, :mod:`signal` and :mod:`sys`, so the handlers are in place before anything else of
+wbc, NumPy or Pinocchio loads. It does something only when this process is the ``wbc`` command
+(``wbc …`` or ``python -m wbc …``): a library user's signal handlers are never touched. Then a
+signal during start-up (while Pinocchio loads) also ends with one line and 128 + the signal
+number instead of a traceback. What comes before (the interpreter's own start-up and ``site``)
+is out of the package's reach: a signal there gets the interpreter's default behaviour
+(``docs/reliability.md`` measures that window). A signal the parent process set to be ignored
+(``nohup`` for SIGHUP, a non-interactive shell's ``&`` for SIGINT) stays ignored.
 """
 
 from __future__ import annotations
@@ -18,8 +23,6 @@ from __future__ import annotations
 import os
 import signal
 import sys
-import threading
-from typing import Any
 
 __all__ = ["install_for_cli", "install_handlers", "is_cli_process", "received_signal", "signal_message"]
 
@@ -41,11 +44,11 @@ def signal_message(signum: int | None) -> str:
     return f"wbc: stopped by {signal.Signals(signum).name}"
 
 
-def _later(signum: int, frame: Any) -> None:
+def _later(signum: int, frame: object) -> None:
     """Signals after the first: already stopping, nothing more to do."""
 
 
-def _first(signum: int, frame: Any) -> None:
+def _first(signum: int, frame: object) -> None:
     global _received
     if _received is None:
         _received = signum
@@ -57,7 +60,7 @@ def _first(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-def _other(signum: int, frame: Any) -> None:
+def _other(signum: int, frame: object) -> None:
     """SIGTERM / SIGHUP: handled as the SIGINT handler in force would handle a SIGINT."""
     global _received
     if _received is None:
@@ -69,12 +72,21 @@ def _other(signum: int, frame: Any) -> None:
         _first(signum, frame)
 
 
-def _startup_excepthook(exc_type: type[BaseException], exc: BaseException, tb: Any) -> None:
+def _startup_excepthook(exc_type: type[BaseException], exc: BaseException, tb: object) -> None:
+    """A stop signal before the command's own handling (while the modules load): one line, and
+    exit 128 + the signal number, as the command exits once running (the interpreter would exit
+    by re-raising SIGINT: status -2 whatever the signal was)."""
     if issubclass(exc_type, KeyboardInterrupt):
         try:
-            print(signal_message(_received), file=sys.stderr)
+            print(signal_message(_received), file=sys.stderr, flush=True)
         except (OSError, ValueError):
             pass
+        if _received is not None:  # nothing is open yet: no recording, no output file
+            try:
+                sys.stdout.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+            os._exit(128 + int(_received))
         return
     sys.__excepthook__(exc_type, exc, tb)
 
@@ -83,9 +95,9 @@ def install_handlers() -> None:
     """SIGINT, SIGTERM and SIGHUP handled as described in the module docstring (main thread
     only; idempotent)."""
     global _installed
-    if _installed or threading.current_thread() is not threading.main_thread():
+    if _installed:
         return
-    try:
+    try:  # (signal.signal raises ValueError outside the main thread: nothing is installed)
         for s in STOP_SIGNALS:
             if signal.getsignal(s) == signal.SIG_IGN:
                 continue  # ignored by whoever started us (nohup, a shell's background job): kept
