@@ -128,9 +128,9 @@ def case_by_name(name: str) -> FuzzCase:
 
 @dataclass
 class _Setup:
-    """A case, built: its robot, one controller per limit scale and the configuration law."""
+    """A case, built: its robot, task rows, one controller per limit scale and (contact cases)
+    the scenario's stance."""
 
-    case: FuzzCase
     robot: Any
     m: int
     controllers: dict[float, Any]
@@ -172,7 +172,7 @@ def build_case(case: FuzzCase) -> _Setup:
 
     lower, upper = robot.torque_lower, robot.torque_upper
     ctrls = {s: make(None if s == 1.0 else (lower * s, upper * s)) for s in LIMIT_SCALES}
-    return _Setup(case, robot, task.dim, ctrls, stance)
+    return _Setup(robot, task.dim, ctrls, stance)
 
 
 # ---------------------------------------------------------------------------------- inputs
@@ -448,7 +448,7 @@ def fuzz_case(
             res.violations += 1
             res.worst_violation = max(res.worst_violation, r.violation)
         prev = previous.get(x.limit_scale)
-        if r.status in ("InvalidInputError", "crash") or r.path.startswith("raised"):
+        if r.path.startswith(("raised ", "CRASH ")):  # the first input of each error kind
             e = res.errors.setdefault(r.path, {"count": 0, "message": r.message, "input": x.to_json()})
             e["count"] += 1
         if len(worst) < KEEP_WORST or r.cpu_s > worst[-1][0]:
