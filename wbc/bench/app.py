@@ -302,11 +302,9 @@ def _json_default(o: Any) -> Any:
 
 
 def write_json(rep: Report, path: Path) -> Path:
-    """Write the report as JSON to ``path`` (parents created); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(rep.to_json(), indent=1, default=_json_default, allow_nan=True))
-    return path
+    """Write the report as JSON to ``path`` (parents created, an existing file replaced once the
+    new one is complete); returns the path."""
+    return write_doc(rep.to_json(), Path(path))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
