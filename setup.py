@@ -1,4 +1,5 @@
-"""Build of the compiled per-step core (``wbc._fused``, Cython: plain C loops, no BLAS/LAPACK).
+"""Build of the compiled extensions (Cython: plain C loops, no BLAS/LAPACK): the per-step core
+``wbc._fused`` and the BLAS thread guard ``wbc.util._blas_guard``.
 
 Everything else is in ``pyproject.toml``. The extension is optional: where it does not build
 (no C compiler), ``wbc`` installs and runs on its pure-Python path (``wbc.terms.COMPILED`` is
@@ -38,12 +39,16 @@ class OptionalBuildExt(build_ext):
         )
 
 
-extension = Extension(
-    "wbc._fused",
-    ["wbc/_fused.pyx"],
-    include_dirs=[numpy.get_include()],
-    define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
-    extra_compile_args=["-O2"],
-)
+extensions = [
+    Extension(
+        "wbc._fused",
+        ["wbc/_fused.pyx"],
+        include_dirs=[numpy.get_include()],
+        define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
+        extra_compile_args=["-O2"],
+    ),
+    # the BLAS thread guard's entry and exit (wbc.util.threads); without it they run in Python
+    Extension("wbc.util._blas_guard", ["wbc/util/_blas_guard.pyx"], extra_compile_args=["-O2"]),
+]
 
-setup(ext_modules=cythonize([extension], language_level=3), cmdclass={"build_ext": OptionalBuildExt})
+setup(ext_modules=cythonize(extensions, language_level=3), cmdclass={"build_ext": OptionalBuildExt})

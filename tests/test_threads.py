@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import threading
 
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 import wbc.cli.app as app
+from wbc.util import threads
 from wbc.util.threads import blas_single_threaded, blas_thread_counts, single_blas_thread
 
 
@@ -72,3 +74,78 @@ def test_every_cli_command_runs_with_one_blas_thread(two_threads, monkeypatch, c
     assert app.main(["robots"]) == 0
     assert seen == [[1] * len(seen[0])]
     assert set(_counts()) == {2}  # the caller's setting is back
+
+
+def test_the_compiled_guard_is_used_where_it_is_built(two_threads):
+    """NumPy's and SciPy's OpenBLAS (≥ 0.3.27) have the set-and-return-previous call: with the
+    extension built, entry and exit run in it (the Python path costs about 1 µs per library).
+    WBC_PURE_PYTHON=1 turns it off on purpose."""
+    if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0"):
+        assert threads._compiled is None
+        return
+    if threads._compiled is None:
+        pytest.fail("wbc.util._blas_guard is not built: run `python setup.py build_ext --inplace`")
+    with single_blas_thread():
+        assert threads._use_compiled
+        assert threads._compiled.depth() == 1
+        assert set(_counts()) == {1}
+    assert threads._compiled.depth() == 0
+    assert set(_counts()) == {2}
+
+
+def _import_a_new_module(monkeypatch) -> None:
+    """A module import (sys.modules grows): a new BLAS may have come with it."""
+    import sys
+    import types
+
+    name = f"_wbc_test_module_{len(sys.modules)}"
+    monkeypatch.setitem(sys.modules, name, types.ModuleType(name))
+
+
+def test_an_import_inside_a_block_rescans_at_the_next_entry_and_restores(two_threads, monkeypatch):
+    import sys
+
+    with single_blas_thread():
+        _import_a_new_module(monkeypatch)
+        with single_blas_thread():  # nested: no rescan while a block is open
+            assert set(_counts()) == {1}
+        assert threads._scanned_modules != len(sys.modules)
+    assert set(_counts()) == {2}
+    with single_blas_thread():
+        assert set(_counts()) == {1}
+    assert set(_counts()) == {2}
+    assert threads._scanned_modules == len(sys.modules)
+
+
+@pytest.mark.parametrize("mode", ["no extension", "a BLAS without the call"])
+def test_the_python_path_sets_and_restores(two_threads, monkeypatch, mode):
+    """Without the extension (or where a library lacks the set-and-return-previous call) the
+    guard runs in Python, with the same effect; a later scan switches back."""
+    if mode == "no extension":
+        if threads._compiled is not None:
+            assert threads._compiled.disable()
+        monkeypatch.setattr(threads, "_compiled", None)
+        monkeypatch.setattr(threads, "_use_compiled", False)
+    else:
+        monkeypatch.setattr(threads, "_set_local_address", lambda lib, get: None)
+    _import_a_new_module(monkeypatch)  # the next entry rescans
+    with single_blas_thread():
+        assert not threads._use_compiled
+        with single_blas_thread():
+            assert set(_counts()) == {1}
+        assert set(_counts()) == {1}
+    assert set(_counts()) == {2}
+    monkeypatch.undo()
+    threads._scanned_modules = -1  # as after an import: the next entry rescans
+    with single_blas_thread():
+        assert threads._use_compiled == (threads._compiled is not None)
+        assert set(_counts()) == {1}
+    assert set(_counts()) == {2}
+
+
+def test_compiled_leave_without_enter_is_refused():
+    guard = pytest.importorskip("wbc.util._blas_guard", reason="the extension is not built")
+    assert guard.depth() == 0
+    with pytest.raises(RuntimeError, match="without a matching enter"):
+        guard.leave()
+    assert guard.depth() == 0

@@ -41,6 +41,7 @@ wheel="$(ls "$work"/dist/wbc-*.whl)"
 echo "wheel: $(basename "$wheel")"
 unzip -Z1 "$wheel" > "$work/wheel-files.txt"
 grep -q '^wbc/_fused\..*\.so$' "$work/wheel-files.txt" || fail "the compiled core wbc/_fused*.so is not in $wheel"
+grep -q '^wbc/util/_blas_guard\..*\.so$' "$work/wheel-files.txt" || fail "the compiled BLAS guard wbc/util/_blas_guard*.so is not in $wheel"
 for f in robots/space_arm.urdf robots/humanoid.urdf scenarios/space_arm_reach.toml; do
   grep -qx "wbc/data/$f" "$work/wheel-files.txt" || fail "the shipped wbc/data/$f is not in $wheel"
 done

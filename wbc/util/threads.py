@@ -13,12 +13,18 @@ and again only when new modules have been imported since (a new BLAS may have be
 guard is reentrant and counts its depth: only the outermost entry touches the libraries (two
 calls of each BLAS's ``get``/``set_num_threads``, a few µs), nested ones cost a counter. The
 command line enters it once around a whole command, so inside it every guarded call is nested.
+
+Where every loaded BLAS has a set-and-return-previous call (OpenBLAS ≥ 0.3.27, as NumPy's and
+SciPy's wheels ship) and the compiled :mod:`wbc.util._blas_guard` is built, the entry and exit run
+there (a few ns per library instead of about 1 µs through ``ctypes``); otherwise, and with
+``WBC_PURE_PYTHON=1``, here.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -30,11 +36,19 @@ import scipy.linalg  # noqa: F401  (SciPy ships its own OpenBLAS)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+try:
+    from wbc.util import _blas_guard as _compiled
+except ImportError:  # the extension did not build: the Python path
+    _compiled = None
+if os.environ.get("WBC_PURE_PYTHON", "") not in ("", "0"):
+    _compiled = None
+
 _lock = threading.Lock()
 _depth = 0
 _libraries: list[tuple[Callable[[], int], Callable[[int], None]]] = []  # (get, set) per BLAS
 _scanned_modules = -1  # len(sys.modules) at the last scan
 _saved: list[tuple[Callable[[int], None], int]] = []  # (set, the user's count) while held
+_use_compiled = False  # the last scan configured the compiled guard: entry and exit run there
 
 
 def _fast_calls(lib: Any) -> tuple[Callable[[], int], Callable[[int], None]]:
@@ -53,27 +67,74 @@ def _fast_calls(lib: Any) -> tuple[Callable[[], int], Callable[[int], None]]:
     return lib.get_num_threads, lib.set_num_threads
 
 
+def _set_local_address(lib: Any, get: Callable[[], int]) -> int | None:
+    """Address of the library's ``openblas_set_num_threads_local`` (sets the count, returns the
+    previous one), checked on the library itself with its own ``get``; None where it has none."""
+    if lib.internal_api != "openblas" or getattr(lib, "threading_layer", "") != "pthreads":
+        return None
+    for prefix in ("", "scipy_"):
+        for suffix in ("", "64_", "_64"):
+            func = getattr(lib.dynlib, f"{prefix}openblas_set_num_threads_local{suffix}", None)
+            if func is None:
+                continue
+            func.restype, func.argtypes = ctypes.c_int, [ctypes.c_int]
+            previous = func(1)
+            ok = get() == 1
+            ok = func(previous) == 1 and get() == previous and ok
+            if ok:
+                return ctypes.cast(func, ctypes.c_void_p).value
+    return None
+
+
 def _blas_libraries() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
     """(get, set) of each loaded BLAS library, rescanned when modules were imported since the
-    last scan."""
-    global _libraries, _scanned_modules
-    n = len(sys.modules)
-    if n != _scanned_modules:
-        from threadpoolctl import ThreadpoolController
+    last scan. A scan also decides where entry and exit run: in the compiled guard where every
+    library has a set-and-return-previous call, here otherwise. That switch is made only while
+    no compiled block is open (:func:`wbc.util._blas_guard.configure` and ``disable`` refuse
+    otherwise); the scan is then retried at the next call. Called with ``_lock`` held."""
+    global _libraries, _scanned_modules, _use_compiled
+    if len(sys.modules) == _scanned_modules:
+        return _libraries
+    from threadpoolctl import ThreadpoolController
 
-        libs = [lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"]
-        _libraries = [_fast_calls(lib) for lib in libs]
-        _scanned_modules = len(sys.modules)
+    libs = [lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"]
+    calls = [_fast_calls(lib) for lib in libs]
+    modules = len(sys.modules)
+    use_compiled = False
+    if _compiled is not None:
+        addresses = [_set_local_address(lib, get) for lib, (get, _) in zip(libs, calls, strict=True)]
+        use_compiled = all(a is not None for a in addresses)
+        if use_compiled and not _compiled.configure(addresses, modules):
+            return _libraries  # a compiled block is open: the previous set stays for now
+        if not use_compiled and _use_compiled and not _compiled.disable():
+            return _libraries
+    _libraries, _scanned_modules, _use_compiled = calls, modules, use_compiled
     return _libraries
 
 
 def _enter() -> None:
-    global _depth
+    if _use_compiled and _compiled.enter(len(sys.modules)):
+        return
+    _enter_python()
+
+
+def _enter_python() -> None:
+    """Entry when the compiled guard is not in use, or refused (modules were imported since its
+    scan and none of its blocks is open): rescan, then enter where the scan says."""
+    global _depth, _scanned_modules
     with _lock:
+        while True:
+            if _depth == 0:
+                _blas_libraries()
+            if not _use_compiled:
+                break
+            if _compiled.enter(len(sys.modules)):
+                return
+            _scanned_modules = -1  # refused after the scan: scan again (it then configures)
         _depth += 1
         if _depth > 1:
             return
-        for get, put in _blas_libraries():
+        for get, put in _libraries:
             n = get()
             if n is not None and n != 1:
                 _saved.append((put, n))
@@ -82,6 +143,9 @@ def _enter() -> None:
 
 def _exit() -> None:
     global _depth
+    if _use_compiled:  # the mode changes only at a scan, with no block open in either
+        _compiled.leave()
+        return
     with _lock:
         _depth -= 1
         if _depth > 0:
@@ -121,7 +185,9 @@ def blas_single_threaded(func: F) -> F:
 
 def blas_thread_counts() -> list[int]:
     """The current thread count of each loaded BLAS library (what a user's code would get)."""
-    return [get() for get, _ in _blas_libraries()]
+    with _lock:
+        libraries = _blas_libraries()
+    return [get() for get, _ in libraries]
 
 
 __all__ = ["blas_single_threaded", "blas_thread_counts", "single_blas_thread"]
