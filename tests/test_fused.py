@@ -6,7 +6,6 @@ refusals of bad arguments. No timing is asserted (see ``wbc bench``)."""
 from __future__ import annotations
 
 import os
-from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import pinocchio as pin
@@ -41,17 +40,77 @@ def test_the_compiled_core_is_built():
     assert t._compiled and "_fused" in t.__dict__
 
 
-@contextmanager
-def pure_python(robot):
-    """The robot's terms on the pure-Python path (the compiled core switched off for it)."""
-    tree = robot._dof_tree
-    robot._dof_tree = None
-    robot.state_cache.clear()
-    try:
-        yield
-    finally:
-        robot._dof_tree = tree
-        robot.state_cache.clear()
+class _NoCore:
+    """Stands in for the compiled core: any call to it fails the test."""
+
+    def __getattr__(self, name):
+        def fail(*args, **kwargs):
+            raise AssertionError(f"the compiled core ({name}) was called inside Robot.pure_python()")
+
+        return fail
+
+
+@needs_compiled
+def test_pure_python_switches_the_compiled_core_off_for_the_block_only(monkeypatch):
+    """Inside ``robot.pure_python()`` the terms come from the pure-Python code (the compiled core
+    is never called) and equal the compiled ones to rounding; after it, also after an exception,
+    the robot uses the compiled core again and no terms of the other path are served from the
+    cache. Another robot keeps the compiled core throughout."""
+    from wbc.dynamics import contact_terms
+    from wbc.model.catalog import robot_spec
+    from wbc.model.contacts import Contact
+
+    robot = wbc.Robot.from_urdf(robot_spec("humanoid").urdf, free_flyer=True)
+    other, _ = random_robot(5, root="free_flyer", n_joints=4)
+    task = wbc.Task("right_palm", "full")
+    feet = (Contact("left_sole"), Contact("right_sole"))
+    q, v, _ = _state(robot, 3)
+    force = np.array([1.0, -2.0, 0.5, 0.1, 0.0, -0.3])
+    t = compute_terms(robot, q, task, v)
+    t._core()
+    ct = wbc.compute_contact_terms(robot, q, task, feet, v, terms=t)
+    assert robot.uses_compiled_core and t._compiled and "_cfused" in ct.__dict__
+    tau = wbc.ideal_torques(robot, q, task, force, v=v, terms=t, compensate=True)
+    tau_c = wbc.contact_ideal_torques(robot, q, task, feet, force, v=v, terms=ct)
+    with robot.pure_python():
+        assert not robot.uses_compiled_core and other.uses_compiled_core
+        with monkeypatch.context() as m:
+            m.setattr(terms_module, "_fused", _NoCore())
+            m.setattr(contact_terms, "_CONTACT_CORE", _NoCore().contact_core)
+            p = compute_terms(robot, q, task, v)
+            p._core()
+            pc = wbc.compute_contact_terms(robot, q, task, feet, v, terms=p)
+            assert p is not t and not p._compiled and "_fused" not in p.__dict__
+            assert pc is not ct and "_cfused" not in pc.__dict__
+            for name in ("ainv_jt", "inverse_task_inertia", "_dtd"):
+                _close(getattr(p, name), getattr(t, name), 1e-12, name)
+            for name in ("contact_force_map", "contact_force_bias", "holding_torques", "torque_to_force"):
+                _close(getattr(pc, name), getattr(ct, name), 1e-12, name)
+            _close(
+                wbc.ideal_torques(robot, q, task, force, v=v, terms=p, compensate=True),
+                tau,
+                1e-12,
+                "ideal torques",
+            )
+            _close(
+                wbc.contact_ideal_torques(robot, q, task, feet, force, v=v, terms=pc),
+                tau_c,
+                1e-12,
+                "contact ideal torques",
+            )
+    assert robot.uses_compiled_core
+    again = compute_terms(robot, q, task, v)
+    assert again is not p and again._compiled  # the pure terms are not served from the cache
+    with pytest.raises(RuntimeError, match="inside"):
+        with robot.pure_python():
+            with robot.pure_python():  # nested: the inner block restores what the outer set
+                pass
+            assert not robot.uses_compiled_core
+            raise RuntimeError("inside")
+    assert robot.uses_compiled_core
+    cached = compute_terms(robot, q, task, v)
+    with robot.pure_python(False):  # disabled: nothing changes, not even the cache
+        assert robot.uses_compiled_core and compute_terms(robot, q, task, v) is cached
 
 
 def _compiled_terms(seed, n_joints, state_seed):
@@ -102,7 +161,7 @@ def test_compiled_terms_equal_the_python_terms_and_dense_formulas(seed, root, n,
     t = compute_terms(robot, q, task, v)
     t._core()
     assert t._compiled and "_fused" in t.__dict__
-    with pure_python(robot):
+    with robot.pure_python():
         p = compute_terms(robot, q, task, v)
         p._core()
         assert not p._compiled and "_fused" not in p.__dict__
@@ -168,7 +227,7 @@ def test_compiled_commands_equal_the_python_commands(seed, root, n, axes, dampin
         ctrl = make_controller(name, robot, task, damping)
         robot.state_cache.clear()
         a = ctrl.command(compute_terms(robot, q, task, v), v, force)
-        with pure_python(robot):
+        with robot.pure_python():
             pure = make_controller(name, robot, task, damping)
             b = pure.command(compute_terms(robot, q, task, v), v, force)
         assert a.status.split(":")[0] == b.status.split(":")[0], name
@@ -321,8 +380,7 @@ def test_rank_decisions_match_the_pure_python_path():
         force = rng.normal(size=6)
         outcomes = []
         for pure in (False, True):
-            ctx = pure_python(robot) if pure else nullcontext()
-            with ctx:
+            with robot.pure_python(pure):
                 robot.state_cache.clear()
                 try:
                     outcomes.append(wbc.ideal_torques(robot, q, task, force, rcond=0.0024))
@@ -374,7 +432,7 @@ def test_commands_validate_a_velocity_that_is_not_the_terms_own(name):
     q, v, _ = _state(robot, 4)
     force = np.array([0.5, 0.0, -1.0])
     for pure in (False, True):
-        with pure_python(robot) if pure else nullcontext():
+        with robot.pure_python(pure):
             ctrl = make_controller(name, robot, task, 3.0)
             terms = compute_terms(robot, q, task, v)
             for bad in (v[:-1], np.append(v, 0.0), np.where(np.arange(robot.nv) == 2, np.nan, v)):
@@ -426,10 +484,9 @@ def test_closed_loop_runs_agree_on_both_paths():
     runs = []
     for pure in (False, True):
         setup = prepare(sc, seed=0)
-        if pure:
-            setup.robot._dof_tree = None
         cap = _CaptureRecorder()
-        simulate(setup, sc.driver, recorder=cap, run_name=sc.driver)
+        with setup.robot.pure_python(pure):
+            simulate(setup, sc.driver, recorder=cap, run_name=sc.driver)
         runs.append(np.hstack([np.array(cap.q), np.array(cap.v)]))
     assert runs[0].shape == runs[1].shape and runs[0].shape[0] == 500
     assert np.abs(runs[0] - runs[1]).max() < 1e-9

@@ -7,8 +7,6 @@ asserted (see ``wbc bench``)."""
 
 from __future__ import annotations
 
-from contextlib import contextmanager, nullcontext
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -42,25 +40,12 @@ FEET = (
 )
 
 
-@contextmanager
-def pure_python(robot):
-    """The robot's terms on the pure-Python path (the compiled core switched off for it)."""
-    tree = robot._dof_tree
-    robot._dof_tree = None
-    robot.state_cache.clear()
-    try:
-        yield
-    finally:
-        robot._dof_tree = tree
-        robot.state_cache.clear()
-
-
 def both(robot, q, task, contacts, v):
     """(compiled, pure) contact terms at the same state, or the error class each path raised."""
     out = []
     for pure in (False, True):
         robot.state_cache.clear()
-        with pure_python(robot) if pure else nullcontext():
+        with robot.pure_python(pure):
             try:
                 out.append(compute_contact_terms(robot, q, task, contacts, v))
             except WbcError as exc:
@@ -249,7 +234,7 @@ def test_the_controllers_run_on_the_compiled_core_and_agree_with_the_pure_path()
             terms = wbc.compute_terms(robot, q, task, v)
             a = ctrl.command(terms, v, force)
             assert "_cfused" in ctrl.shared(terms).__dict__
-            with pure_python(robot):
+            with robot.pure_python():
                 terms_p = wbc.compute_terms(robot, q, task, v)
                 b = ctrl.command(terms_p, v, force)
                 assert "_cfused" not in ctrl.shared(terms_p).__dict__

@@ -30,7 +30,6 @@ def main(n: int = 500) -> None:
     contacts = list(sc.contacts)
     qp = wbc.ContactQPController(robot, task, contacts)
     ideal_step, qp_step = make_contact_variant("ideal", setup), make_contact_variant("qp", setup)
-    tree = robot._dof_tree
     model, data = robot.model, robot.data
     fid = model.getFrameId(task.frame)
 
@@ -57,15 +56,14 @@ def main(n: int = 500) -> None:
     for rep in range(2):  # the first pass warms up
         for q, v, f in zip(states.q, states.v, states.force, strict=True):
             for (name, mode), (wall, cpu) in rows.items():
-                robot._dof_tree = None if mode == "pure" else tree
                 robot.state_cache.clear()
-                c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
-                fns[name](q, v, f)
-                t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+                with robot.pure_python(mode == "pure"):
+                    c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+                    fns[name](q, v, f)
+                    t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
                 if rep:
                     wall.append(t1 - t0)
                     cpu.append(c1 - c0)
-    robot._dof_tree = tree
     fl = np.median(rows[("pinocchio floor", "-")][1]) / 1e3
     print(f"{len(states)} states; load average {open('/proc/loadavg').read().split()[:3]}")
     for (name, mode), (wall, cpu) in rows.items():

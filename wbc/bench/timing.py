@@ -146,25 +146,23 @@ def bench_controllers(
         if pure and not COMPILED:
             continue  # the other rows are already the pure-Python path
         base_label = label[: -len(PURE)] if pure else label
-        tree = robot._dof_tree
-        if pure:
-            robot._dof_tree = None  # the robot's terms on the pure-Python path, for this pass
-        try:
-            ctrl = (
-                make_contact_variant(base_label, setup)
-                if contacts
-                else make_variant(base_label, robot, task, nd)
-            )
+        # the robot's terms on the pure-Python path for this pass (restored after it)
+        with robot.pure_python(pure):
+            try:
+                ctrl = (
+                    make_contact_variant(base_label, setup)
+                    if contacts
+                    else make_variant(base_label, robot, task, nd)
+                )
 
-            def step(q, v, f, ctrl=ctrl):
-                terms = compute_terms(robot, q, task, v)
-                return ctrl.command(terms, v, f)
+                def step(q, v, f, ctrl=ctrl):
+                    terms = compute_terms(robot, q, task, v)
+                    return ctrl.command(terms, v, f)
 
-            robot.state_cache.clear()
-            times, outs, share, attempts = _timed(step, states, warmup)
-        finally:
-            robot._dof_tree = tree
-            robot.state_cache.clear()
+                robot.state_cache.clear()
+                times, outs, share, attempts = _timed(step, states, warmup)
+            finally:
+                robot.state_cache.clear()
         bind = np.array([o.limits_hit.size > 0 for o in outs])
         row = {
             **base,

@@ -16,7 +16,7 @@ import os
 import sys
 import tempfile
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -306,6 +306,37 @@ class Robot:
             cached = bool(passive) and all(self.model.parents[j] in passive | {0} for j in passive)
             self.__dict__["_passive_is_root"] = cached
         return cached
+
+    # ------------------------------------------------------------------ the compiled core
+    @property
+    def uses_compiled_core(self) -> bool:
+        """True when the compiled per-step core (``wbc._fused``) computes this robot's dynamics
+        terms; False without it (``WBC_PURE_PYTHON=1``, no C compiler at install) and inside
+        :meth:`pure_python`."""
+        return self._dof_tree is not None
+
+    @contextlib.contextmanager
+    def pure_python(self, enabled: bool = True) -> Iterator[None]:
+        """Compute this robot's dynamics terms on the pure-Python path inside the ``with`` block.
+
+        The compiled core is switched off for this robot only (other robots keep it) and the
+        state caches (:attr:`state_cache`) are cleared on entry and on exit, so that no terms from
+        the other path are served from them. The compiled core is restored on exit, also when the
+        block raises; nested blocks restore what the enclosing one set. With ``enabled=False``
+        nothing changes (for code that runs both paths). For comparing or timing the two paths:
+        both give the same terms (to rounding, about 1e-12 relative).
+        """
+        if not enabled:
+            yield
+            return
+        tree = self._dof_tree
+        self._dof_tree = None
+        self.state_cache.clear()
+        try:
+            yield
+        finally:
+            self._dof_tree = tree
+            self.state_cache.clear()
 
     @property
     def torque_lower(self) -> np.ndarray:
