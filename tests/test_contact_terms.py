@@ -448,7 +448,7 @@ def test_holding_woodbury_equals_the_qr_of_b(monkeypatch):
     robot = load_humanoid()
     q = crouched(robot)
     fast = compute_contact_terms(robot, q, wbc.Task("right_palm"), FEET)
-    monkeypatch.setattr("wbc.dynamics.contact_terms._HOLD_FAST_RCOND", 2.0)  # never taken
+    monkeypatch.setattr("wbc.dynamics.contact_holding._HOLD_FAST_RCOND", 2.0)  # never taken
     slow = type(fast)(fast.terms, fast.contacts)
     assert rel(slow.holding_torques, fast.holding_torques) < 1e-11
     assert slow.holding_residual < 1e-9 and fast.holding_residual < 1e-9
