@@ -77,6 +77,58 @@ def test_bad_task_entries_name_the_key_and_line(extra, key, match):
     assert info.value.line is not None
 
 
+@pytest.mark.parametrize(
+    "array,entry,key,line,words",
+    [
+        (
+            "tasks",
+            'type = "posture"\nweight = "heavy"\n',
+            "tasks[1].weight",
+            12,
+            ["must be a number", "'heavy'"],
+        ),
+        ("tasks", 'type = "force"\naxes = 3\n', "tasks[1].axes", 12, ["must be a string or array"]),
+        (
+            "tasks",
+            'type = "posture"\nstiffness = 3.0\n',
+            "tasks[1].stiffness",
+            12,
+            ["valid keys of [[tasks]]"],
+        ),
+        (
+            "contacts",
+            'frame = "link3"\nfriction = "high"\n',
+            "contacts[1].friction",
+            12,
+            ["must be a number"],
+        ),
+        ("contacts", 'frame = "link3"\nsize = 3.0\n', "contacts[1].size", 12, ["valid keys of [[contacts]]"]),
+    ],
+)
+def test_arrays_of_tables_are_checked_alike(array, entry, key, line, words):
+    """[[tasks]] and [[contacts]] are parsed by the one checker of arrays of tables: the same
+    messages, the dotted key with the entry's index, and the line of the key in its own entry (the
+    second one here, line 12), not of the same key in the first."""
+    first = 'type = "posture"\nweight = 2.0\n' if array == "tasks" else 'frame = "link2"\nfriction = 0.5\n'
+    text = BASE + f"[[{array}]]\n{first}[[{array}]]\n{entry}"
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(text)
+    err = info.value
+    assert err.key == key and err.line == line, str(err)
+    for word in words:
+        assert word in str(err)
+
+
+def test_an_inline_array_of_tasks_names_its_line():
+    text = BASE.replace(TOP, TOP + 'tasks = [{ type = "hover" }]\n')
+    with pytest.raises(ScenarioError, match="must be one of") as info:
+        parse_scenario(text)
+    assert info.value.key == "tasks[0].type" and info.value.line == 5
+    with pytest.raises(ScenarioError, match=r"must be a table \(write \[\[tasks\]\] entries\)") as info:
+        parse_scenario(BASE.replace(TOP, TOP + "tasks = [3]\n"))
+    assert info.value.key == "tasks[0]" and info.value.line == 5
+
+
 def test_wholebody_keys_need_the_wholebody_controller():
     text = BASE.replace(TOP, 'controllers = ["ideal"]\njoint_limits = true\n')
     with pytest.raises(ScenarioError, match="wholebody"):

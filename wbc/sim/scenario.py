@@ -27,6 +27,11 @@ Example (``scenarios/space_arm_reach.toml``)::
     [gains]
     kp = 200.0   # N/m
     kd = 150.0   # N·s/m
+
+The scenario's types and key names are in :mod:`wbc.sim.scenario_types`, the line-numbered checks
+in :mod:`wbc.sim.scenario_checks`, the ``wholebody`` controller's keys in
+:mod:`wbc.sim.wholebody_spec`; this module parses and loads (the names of all four are importable
+from here).
 """
 
 from __future__ import annotations
@@ -34,7 +39,6 @@ from __future__ import annotations
 import os
 import re
 import tomllib
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,194 +46,49 @@ from wbc.data import data_dir
 from wbc.exceptions import InvalidInputError, ScenarioError, UnknownScenarioError
 from wbc.model.contacts import KINDS as CONTACT_KINDS
 from wbc.model.contacts import Contact, as_contacts
+from wbc.sim.scenario_checks import ScenarioChecker, contact_line
+from wbc.sim.scenario_types import (
+    CONTACT_CONTROLLERS,
+    CONTROLLERS,
+    DEFAULT_BAUMGARTE,
+    INTEGRATORS,
+    KNOWN_CONTROLLERS,
+    MAX_DURATION,
+    MAX_STEPS,
+    PLANTS,
+    TARGET_TYPES,
+    WHOLEBODY,
+    ModelPerturbation,
+    Scenario,
+    Target,
+    steps_problem,
+)
 from wbc.sim.wholebody_spec import WholeBodySpec, parse_wholebody
+
+__all__ = [
+    "CONTACT_CONTROLLERS",
+    "CONTROLLERS",
+    "DEFAULT_BAUMGARTE",
+    "INTEGRATORS",
+    "KNOWN_CONTROLLERS",
+    "MAX_DURATION",
+    "MAX_STEPS",
+    "PLANTS",
+    "SCENARIOS_DIR",
+    "TARGET_TYPES",
+    "WHOLEBODY",
+    "ModelPerturbation",
+    "Scenario",
+    "Target",
+    "WholeBodySpec",
+    "contact_line",
+    "list_scenarios",
+    "load_scenario",
+    "parse_scenario",
+]
 
 SCENARIOS_DIR: Path = data_dir("scenarios")
 """Folder holding the shipped scenarios."""
-
-CONTROLLERS = ("generalized_transpose", "ideal", "qp")
-"""Controller names, used everywhere: code, CLI, recordings."""
-
-WHOLEBODY = "wholebody"
-"""The whole-body controller (:mod:`wbc.sim.wholebody_spec`): a scenario runs it only when its
-``controllers`` name it (it is not among the defaults, so that no existing run changes)."""
-
-KNOWN_CONTROLLERS = (*CONTROLLERS, WHOLEBODY)
-"""Every controller name a scenario may list."""
-
-CONTACT_CONTROLLERS = ("ideal", "qp")
-"""Controllers of a scenario with contacts (the default there): the generalized Jacobian is not
-defined when the environment holds the robot."""
-
-DEFAULT_BAUMGARTE = (2500.0, 100.0)
-"""Baumgarte gains (K_p in 1/s², K_d in 1/s) of the contact simulation: critically damped, 20 ms
-time constant (``[contact_settings] baumgarte_kp``, ``baumgarte_kd``)."""
-
-INTEGRATORS = ("rk4", "semi_implicit_euler")
-PLANTS = ("pinocchio", "mujoco")
-"""Simulators a run can use: our Pinocchio plants (default) or MuJoCo (``wbc.sim.mujoco_plant``)."""
-TARGET_TYPES = ("point", "circle", "force")
-
-MAX_DURATION = 1e6
-"""Longest run, s."""
-
-MAX_STEPS = 10_000_000
-"""Most control steps in one run (duration / dt): the run keeps per-step metrics in memory
-(about 60 bytes a step and controller) and records ~1 kB a step."""
-
-
-@dataclass(frozen=True)
-class Target:
-    """What the end effector should do.
-
-    Attributes:
-        type: ``"point"`` (regulate to a fixed point: F = Kp (x_t − x) − Kd ẋ, the paper's Section
-            6 setting), ``"circle"`` (track a circle: F = Kp (x_t − x) + Kd (ẋ_t − ẋ)) or
-            ``"force"`` (open loop: F_desired(t) = force + amplitude · sin(2π t / period)).
-        position: absolute target position, m (point); None means ``offset`` from the start.
-        offset: target relative to the initial end-effector position, m (point), or the circle
-            centre relative to it (circle).
-        radius: circle radius, m.
-        period: circle period, or force-profile period, s.
-        normal: circle plane normal (world axes).
-        force: constant desired force, N or N·m (force).
-        amplitude: sinusoidal part of the force profile, N or N·m (force).
-    """
-
-    type: str = "point"
-    position: tuple[float, ...] | None = None
-    offset: tuple[float, ...] = (0.0, 0.0, 0.0)
-    radius: float = 0.1
-    period: float = 4.0
-    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    force: tuple[float, ...] = ()
-    amplitude: tuple[float, ...] = ()
-
-
-@dataclass(frozen=True)
-class ModelPerturbation:
-    """The ``[model_error]`` table: how the plant's robot differs from the controllers' model
-    (applied by :mod:`wbc.sim.model_error`).
-
-    Attributes:
-        mass_scale: every body's mass and rotational inertia × this (> 0; 1 = none).
-        inertia_noise: relative noise n in [0, 0.9] of each body's mass and principal second
-            moments (factors 1 + n·u, u ~ U(−1, 1)).
-        com_offset: distance each body's centre of mass is moved along a random direction, m.
-        seed: seed of the random draws.
-    """
-
-    mass_scale: float = 1.0
-    inertia_noise: float = 0.0
-    com_offset: float = 0.0
-    seed: int = 0
-
-    @property
-    def active(self) -> bool:
-        """True when the plant differs from the model."""
-        return self.mass_scale != 1.0 or self.inertia_noise > 0 or self.com_offset > 0
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A parsed, validated scenario (units: SI).
-
-    ``robot`` is a shipped robot's name, ``"example-robot-data:NAME"`` (a robot of that package,
-    :mod:`wbc.model.catalog`) or a URDF path (relative to the scenario file);
-    ``allow_invalid_inertia`` loads a robot whose inertias no rigid body has, with a warning naming
-    each such body (:meth:`wbc.Robot.from_urdf`).
-
-    Contact fields: ``contacts`` (the ``[[contacts]]`` entries, :class:`wbc.model.contacts.Contact`),
-    ``ground`` (``[initial] ground``: shift the free-flyer base vertically so that the lowest
-    contact frame is at z = 0), ``baumgarte`` ((K_p 1/s², K_d 1/s) of the contact simulation's
-    drift stabilisation), ``null_stiffness`` (1/s², posture stiffness in the null space of the task
-    force; 0 = none).
-
-    Model fields: ``base_mass_scale`` (``[model]``: the base body's mass and inertia × this, in
-    both the controllers' model and the plant), ``base_mass_ratio`` (``[model]``: the same
-    scaling, chosen so that the base's mass over the rest of the robot's is this) and
-    ``model_error`` (``[model_error]``: the plant only, :class:`ModelPerturbation`).
-    """
-
-    name: str
-    robot: str
-    source: str = ""
-    description: str = ""
-    free_flyer: bool | None = None
-    passive: tuple[str, ...] | None = None
-    allow_invalid_inertia: bool = False
-    gravity: bool = False
-    dt: float = 0.001
-    duration: float = 5.0
-    integrator: str = "rk4"
-    plant: str = "pinocchio"
-    controllers: tuple[str, ...] = CONTROLLERS
-    driver: str = "ideal"
-    frame: str | None = None
-    axes: str | tuple[int, ...] | None = None
-    initial_joints: dict[str, float] = field(default_factory=dict)
-    initial_q: tuple[float, ...] | None = None
-    initial_v: tuple[float, ...] | None = None
-    base_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    base_orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
-    perturbation: float = 0.0
-    target: Target = field(default_factory=Target)
-    kp: float | tuple[float, ...] = 100.0
-    kd: float | tuple[float, ...] = 20.0
-    null_damping: float = 0.0
-    null_stiffness: float = 0.0
-    contacts: tuple[Contact, ...] = ()
-    ground: bool = False
-    baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE
-    torque_limits: tuple[float, ...] | None = None
-    torque_limit_scale: float = 1.0
-    settle_tolerance: float = 0.01
-    base_mass_scale: float = 1.0
-    base_mass_ratio: float | None = None
-    model_error: ModelPerturbation = field(default_factory=ModelPerturbation)
-    wholebody: WholeBodySpec = field(default_factory=WholeBodySpec)
-    toml_text: str = ""
-
-    def with_duration(self, duration: float) -> Scenario:
-        """A copy with another duration (s; dt <= duration <= 1e6, at most 1e7 steps)."""
-        try:
-            value = float(duration)
-        except (TypeError, ValueError, OverflowError):
-            raise ScenarioError(
-                f"duration must be a number of seconds, got {duration!r}", key="duration"
-            ) from None
-        if not 0 < value <= MAX_DURATION:  # also rejects NaN
-            raise ScenarioError(
-                f"duration must be > 0 s and <= {MAX_DURATION:g} s, got {duration}", key="duration"
-            )
-        problem = _steps_problem(self.dt, value)
-        if problem:
-            raise ScenarioError(f"duration {value:g} s: {problem}", key="duration")
-        return replace(self, duration=value)
-
-    def with_plant(self, plant: str) -> Scenario:
-        """A copy run on another plant (one of :data:`PLANTS`)."""
-        if plant not in PLANTS:
-            raise ScenarioError(f"plant must be one of {', '.join(PLANTS)}, got {plant!r}", key="plant")
-        return replace(self, plant=plant)
-
-    @property
-    def steps(self) -> int:
-        """Number of control steps: round(duration / dt)."""
-        return max(1, round(self.duration / self.dt))
-
-
-def _steps_problem(dt: float, duration: float) -> str:
-    """Why (dt, duration) is not a usable run, or ""."""
-    if duration < dt * (1 - 1e-9):
-        return f"the duration must be at least one time step (dt = {dt:g} s)"
-    steps = duration / dt
-    if steps > MAX_STEPS:
-        return (
-            f"duration / dt = {duration:g} s / {dt:g} s = {steps:.3g} steps, more than the "
-            f"{MAX_STEPS:.0e} a run can hold; increase dt or shorten the run"
-        )
-    return ""
 
 
 def _task_dim(robot: str, axes) -> int:
@@ -314,103 +173,6 @@ MAX_COM_OFFSET = 1.0
 """Largest ``[model_error] com_offset``, m."""
 
 
-def _line_of(text: str, table: str, key: str) -> int | None:
-    """1-based line of ``key`` inside ``[table]`` (or top level when table is "")."""
-    current = ""
-    pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
-    inline = re.compile(rf"^\s*{re.escape(table.split('.')[-1])}\s*=\s*\{{.*\b{re.escape(key)}\s*=")
-    for n, line in enumerate(text.splitlines(), start=1):
-        header = re.match(r"^\s*\[([^\]]+)\]", line)
-        if header:
-            current = header.group(1).strip()
-            continue
-        if current == table and pattern.match(line):
-            return n
-        if table and inline.match(line):
-            return n
-    return None
-
-
-def contact_line(text: str, index: int, key: str | None = None) -> int | None:
-    """1-based line of ``key`` in the ``index``-th ``[[contacts]]`` table (of its header when
-    ``key`` is None or absent there; of the ``contacts = [...]`` line for an inline array)."""
-    header = re.compile(r"^\s*\[\[\s*contacts\s*\]\]")
-    other = re.compile(r"^\s*\[")
-    pattern = re.compile(rf"^\s*{re.escape(key)}\s*=") if key else None
-    seen, start = -1, None
-    for n, line in enumerate(text.splitlines(), start=1):
-        if header.match(line):
-            seen += 1
-            if seen == index:
-                start = n
-            elif seen > index:
-                break
-            continue
-        if other.match(line):
-            if start is not None:
-                break
-            continue
-        if start is not None and pattern is not None and pattern.match(line):
-            return n
-    if start is not None:
-        return start
-    return _line_of(text, "", "contacts")
-
-
-class _Checker:
-    def __init__(self, text: str, path: str):
-        self.text = text
-        self.path = path
-
-    def error(self, table: str, key: str, message: str) -> ScenarioError:
-        dotted = f"{table}.{key}" if table else key
-        line = _line_of(self.text, table, key)
-        if line is None and table:
-            line = _line_of(self.text, table.rsplit(".", 1)[0] if "." in table else "", table)
-        return ScenarioError(f"{dotted}: {message}", path=self.path, key=dotted, line=line)
-
-    def table(self, data: dict, schema: dict, table: str) -> dict:
-        for key, value in data.items():
-            if key not in schema:
-                valid = ", ".join(sorted(schema))
-                where = f" of [{table}]" if table else ""
-                raise self.error(table, key, f"unknown key; valid keys{where}: {valid}")
-            expected = schema[key]
-            types = expected if isinstance(expected, tuple) else (expected,)
-            ok = any(
-                isinstance(value, t)
-                and not (t in (int, float) and isinstance(value, bool))
-                or (t is float and isinstance(value, int) and not isinstance(value, bool))
-                for t in types
-            )
-            if not ok:
-                names = " or ".join(
-                    "array" if t is list else "table" if t is dict else t.__name__ for t in types
-                )
-                raise self.error(table, key, f"must be a {names}, got {type(value).__name__} {value!r}")
-        return data
-
-    def numbers(self, value: list, table: str, key: str, length: int | None = None) -> tuple[float, ...]:
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
-            raise self.error(table, key, f"must be an array of numbers, got {value!r}")
-        if length is not None and len(value) != length:
-            raise self.error(table, key, f"must have {length} numbers, got {len(value)}")
-        out = tuple(float(x) for x in value)
-        if not all(abs(x) < float("inf") and x == x for x in out):
-            raise self.error(table, key, "must be finite")
-        return out
-
-    def positive(self, value: float, table: str, key: str, *, allow_zero=False, upper=None) -> float:
-        value = float(value)
-        bad = not (value >= 0 if allow_zero else value > 0) or value != value or value == float("inf")
-        if upper is not None and value > upper:
-            bad = True
-        if bad:
-            rng = f"{'>= 0' if allow_zero else '> 0'}" + (f" and <= {upper}" if upper is not None else "")
-            raise self.error(table, key, f"must be a finite number {rng}, got {value}")
-        return value
-
-
 MAX_NAME_LENGTH = 100
 """Longest scenario name accepted, characters (it is part of the recording's file name)."""
 MAX_GAIN = 1e9
@@ -437,7 +199,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
             "invalid TOML: arrays or tables nested too deeply (a scenario needs at most 3 levels)",
             path=source,
         ) from None
-    c = _Checker(text, source)
+    c = ScenarioChecker(text, source)
     c.table(data, _TOP, "")
     if "robot" not in data:
         raise ScenarioError(
@@ -475,7 +237,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         kw["dt"] = c.positive(data["dt"], "", "dt", upper=0.1)
     if "duration" in data:
         kw["duration"] = c.positive(data["duration"], "", "duration", upper=MAX_DURATION)
-    problem = _steps_problem(kw.get("dt", Scenario.dt), kw.get("duration", Scenario.duration))
+    problem = steps_problem(kw.get("dt", Scenario.dt), kw.get("duration", Scenario.duration))
     if problem:
         raise c.error("", "duration" if "duration" in data else "dt", problem)
     if "null_damping" in data:
@@ -660,7 +422,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     return Scenario(**kw)
 
 
-def _parse_model(c: _Checker, data: dict, kw: dict[str, Any]) -> None:
+def _parse_model(c: ScenarioChecker, data: dict, kw: dict[str, Any]) -> None:
     """The ``[model]`` and ``[model_error]`` tables into ``kw``."""
 
     def scale(table: str, key: str, value: float) -> float:
@@ -700,32 +462,10 @@ def _parse_model(c: _Checker, data: dict, kw: dict[str, Any]) -> None:
     kw["model_error"] = ModelPerturbation(**pkw)
 
 
-def _parse_contacts(c: _Checker, entries: list) -> tuple[Contact, ...]:
+def _parse_contacts(c: ScenarioChecker, entries: list) -> tuple[Contact, ...]:
     """The ``[[contacts]]`` array of tables as Contact objects (line-numbered errors)."""
     out = []
-    for i, entry in enumerate(entries):
-        table = f"contacts[{i}]"
-
-        def error(key: str | None, message: str, i=i, table=table) -> ScenarioError:
-            dotted = f"{table}.{key}" if key else table
-            return ScenarioError(
-                f"{dotted}: {message}", path=c.path, key=dotted, line=contact_line(c.text, i, key)
-            )
-
-        if not isinstance(entry, dict):
-            raise error(
-                None, f"must be a table (write [[contacts]] entries), got {type(entry).__name__} {entry!r}"
-            )
-        for key, value in entry.items():
-            if key not in _CONTACT:
-                raise error(key, f"unknown key; valid keys of [[contacts]]: {', '.join(sorted(_CONTACT))}")
-            want = _CONTACT[key]
-            ok = (isinstance(value, want) and not isinstance(value, bool)) or (
-                want is float and isinstance(value, int) and not isinstance(value, bool)
-            )
-            if not ok:
-                name = {str: "string", float: "number", int: "integer"}[want]
-                raise error(key, f"must be a {name}, got {type(value).__name__} {value!r}")
+    for _, entry, error in c.entries("contacts", entries, _CONTACT):
         if "frame" not in entry:
             raise error(None, "missing required key 'frame' (the robot frame held by the environment)")
         if not entry["frame"].strip():
@@ -759,12 +499,7 @@ def _parse_contacts(c: _Checker, entries: list) -> tuple[Contact, ...]:
     except InvalidInputError as exc:
         frames = [x.frame for x in out]
         dup = next(i for i, f in enumerate(frames) if f in frames[:i])
-        raise ScenarioError(
-            f"contacts[{dup}].frame: {exc}",
-            path=c.path,
-            key=f"contacts[{dup}].frame",
-            line=contact_line(c.text, dup, "frame"),
-        ) from None
+        raise c.entry_error("contacts", dup, "frame", str(exc)) from None
 
 
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:

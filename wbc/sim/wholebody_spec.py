@@ -32,13 +32,13 @@ friction cone and centre of pressure.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from wbc.exceptions import ScenarioError
+from wbc.sim.scenario_checks import ScenarioChecker
 
 TASK_TYPES = ("force", "frame", "com", "posture", "base_orientation")
 
@@ -99,55 +99,11 @@ class WholeBodySpec:
     joint_limits: bool = False
 
 
-def _task_line(text: str, index: int, key: str | None) -> int | None:
-    header = re.compile(r"^\s*\[\[\s*tasks\s*\]\]")
-    other = re.compile(r"^\s*\[")
-    pattern = re.compile(rf"^\s*{re.escape(key)}\s*=") if key else None
-    seen, start = -1, None
-    for n, line in enumerate(text.splitlines(), start=1):
-        if header.match(line):
-            seen += 1
-            if seen == index:
-                start = n
-            elif seen > index:
-                break
-            continue
-        if other.match(line):
-            if start is not None:
-                break
-            continue
-        if start is not None and pattern is not None and pattern.match(line):
-            return n
-    return start
-
-
-def parse_wholebody(c, data: dict, kw: dict) -> None:
+def parse_wholebody(c: ScenarioChecker, data: dict, kw: dict) -> None:
     """``[[tasks]]``, ``[wholebody]`` and ``joint_limits`` into ``kw["wholebody"]`` (``c``: the
     scenario's checker, for line-numbered errors)."""
     tasks = []
-    entries = data.get("tasks", [])
-    for i, entry in enumerate(entries):
-        table = f"tasks[{i}]"
-
-        def error(key, message, i=i, table=table):
-            dotted = f"{table}.{key}" if key else table
-            return ScenarioError(
-                f"{dotted}: {message}", path=c.path, key=dotted, line=_task_line(c.text, i, key)
-            )
-
-        if not isinstance(entry, dict):
-            raise error(None, "must be a table ([[tasks]])")
-        for key, value in entry.items():
-            if key not in _TASK_KEYS:
-                raise error(key, f"unknown key; valid keys of [[tasks]]: {', '.join(sorted(_TASK_KEYS))}")
-            types = _TASK_KEYS[key] if isinstance(_TASK_KEYS[key], tuple) else (_TASK_KEYS[key],)
-            ok = any(
-                (isinstance(value, t) and not (t in (int, float) and isinstance(value, bool)))
-                or (t is float and isinstance(value, int) and not isinstance(value, bool))
-                for t in types
-            )
-            if not ok:
-                raise error(key, f"wrong type {type(value).__name__} {value!r}")
+    for _, entry, error in c.entries("tasks", data.get("tasks", []), _TASK_KEYS):
         kind = entry.get("type")
         if kind not in TASK_TYPES:
             raise error("type", f"must be one of {', '.join(TASK_TYPES)}, got {kind!r}")
