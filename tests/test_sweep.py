@@ -234,3 +234,61 @@ def test_a_recorded_run_is_a_complete_mcap_with_its_sweep_values(tmp_path: Path)
     steps = sum(summary.statistics.channel_message_counts[c] for c, ch in summary.channels.items()
                 if ch.topic.endswith("joint_states"))  # fmt: skip
     assert steps == row["steps"] == 50
+
+
+WHOLEBODY_SWEEP = """
+scenario = "fixed_arm_gravity_limits"
+[set]
+duration = 0.02
+[vary]
+"gains.kp" = [200.0, 400.0]
+"""
+
+FINITE = ("final_error", "rms_error", "force_ratio_mean", "force_ratio_min", "force_ratio_max",
+          "angle_mean_deg", "angle_max_deg", "wall_time")  # fmt: skip
+
+
+def test_a_sweep_runs_the_wholebody_controller_with_finite_metrics(tmp_path: Path):
+    """The whole-body controller drives its own runs, as the others do: a scenario written for it
+    (its default controllers, ``[[tasks]]``, ``[wholebody]``, ``joint_limits``) gives finite
+    metrics rows for both drivers; the other drivers' runs leave out the keys only it reads."""
+    sweep = parse_sweep(WHOLEBODY_SWEEP)
+    assert sweep.controllers == ("ideal", "wholebody")  # the scenario's own
+    runs = sweep.runs()
+    assert [r.controller for r in runs] == ["ideal", "wholebody"] * 2
+    for spec in runs:
+        scenario = parse_scenario(spec.toml, "x.toml")
+        assert scenario.controllers == (spec.controller,) and scenario.driver == spec.controller
+        assert bool(scenario.wholebody.tasks) == (spec.controller == "wholebody")
+        assert scenario.wholebody.joint_limits == (spec.controller == "wholebody")
+        write_part(tmp_path, run_one(spec))
+    _, rows = combine(tmp_path, runs, sweep.parameters)
+    table = pq.read_table(tmp_path / "results.parquet").to_pylist()
+    assert len(rows) == len(table) == 4
+    for row in table:
+        assert row["status"] == "ok", row["error"]
+        assert row["steps"] == 20
+        for name in FINITE:
+            assert math.isfinite(row[name]), (row["controller"], name, row[name])
+    wholebody = next(r for r in runs if r.controller == "wholebody")
+    direct = simulate(prepare(parse_scenario(wholebody.toml, "x.toml")), "wholebody")
+    row = next(r for r in table if r["run"] == wholebody.hash)
+    assert row["rms_error"] == direct.rms_error and row["limit_hit_steps"] == direct.limit_hit_steps
+
+
+def test_wholebody_runs_on_a_scenario_that_does_not_list_it():
+    sweep = parse_sweep(SWEEP.replace('["generalized_transpose", "ideal"]', '["wholebody", "qp"]'))
+    spec = next(r for r in sweep.runs() if r.controller == "wholebody")
+    row = run_one(spec)
+    assert row["status"] == "ok", row["error"]
+    assert all(math.isfinite(row[name]) for name in FINITE)
+
+
+def test_a_controller_the_scenario_cannot_run_is_refused_with_the_line():
+    text = 'scenario = "humanoid_standing_push"\ncontrollers = ["ideal", "generalized_transpose"]\n'
+    with pytest.raises(ScenarioError) as info:
+        parse_sweep(text, "s.toml")
+    assert info.value.key == "controllers" and info.value.line == 2
+    assert "'generalized_transpose' cannot run scenario 'humanoid_standing_push'" in str(info.value)
+    assert "not defined" in str(info.value)
+    assert parse_sweep(text.replace(', "generalized_transpose"', ', "wholebody"')).runs()

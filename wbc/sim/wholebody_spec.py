@@ -42,6 +42,10 @@ from wbc.sim.scenario_checks import ScenarioChecker
 
 TASK_TYPES = ("force", "frame", "com", "posture", "base_orientation")
 
+WHOLEBODY_KEYS = ("tasks", "wholebody", "joint_limits")
+"""The top-level scenario keys only the ``wholebody`` controller reads (a scenario without that
+controller refuses them)."""
+
 _TASK_KEYS = {
     "type": str,
     "level": int,

@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 
 from wbc.exceptions import ScenarioError, UnknownScenarioError, WbcError
-from wbc.sim.scenario import CONTROLLERS, SCENARIOS_DIR, list_scenarios, parse_scenario
+from wbc.sim.scenario import KNOWN_CONTROLLERS, SCENARIOS_DIR, WHOLEBODY, list_scenarios, parse_scenario
+from wbc.sim.wholebody_spec import WHOLEBODY_KEYS
 
 SWEEPS_DIR = SCENARIOS_DIR.parent / "sweeps"
 """Folder holding the shipped sweep files."""
@@ -167,9 +168,7 @@ class Sweep:
             for controller in self.controllers:
                 values = {**self.fixed, **params}
                 seed = int(values.pop(RUN_SEED, self.seed))
-                data = _with_overrides(base, values)
-                data["controllers"] = [controller]
-                data["driver"] = controller
+                data = run_scenario_data(base, values, controller)
                 text = _dump_toml(data)
                 out.append(
                     RunSpec(
@@ -184,6 +183,21 @@ class Sweep:
                     )
                 )
         return out
+
+
+def run_scenario_data(base: Mapping[str, Any], values: Mapping[str, Any], controller: str) -> dict[str, Any]:
+    """The resolved scenario of one run, as a TOML dictionary: ``base`` with the dotted keys of
+    ``values`` set and ``controller`` its only controller and driver. A run of another controller
+    than ``wholebody`` leaves out the keys only that one reads (``[[tasks]]``, ``[wholebody]``,
+    ``joint_limits``: a scenario without it refuses them), so that one sweep compares the whole-body
+    controller with the others on a scenario written for it."""
+    data = _with_overrides(base, values)
+    if controller != WHOLEBODY:
+        for key in WHOLEBODY_KEYS:
+            data.pop(key, None)
+    data["controllers"] = [controller]
+    data["driver"] = controller
+    return data
 
 
 def run_hash(scenario_toml: str, driver: str, seed: int, robot: str = "") -> str:
@@ -325,10 +339,10 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
     base_text = path.read_text()
     base = parse_scenario(base_text, str(path))
     controllers = data.get("controllers", list(base.controllers))
-    bad = [c for c in controllers if c not in CONTROLLERS]
+    bad = [c for c in controllers if c not in KNOWN_CONTROLLERS]
     if bad or not controllers or len(set(controllers)) != len(controllers):
         raise error(
-            "controllers", f"must be distinct names among {', '.join(CONTROLLERS)}, got {controllers!r}"
+            "controllers", f"must be distinct names among {', '.join(KNOWN_CONTROLLERS)}, got {controllers!r}"
         )
     if data.get("seed", 0) < 0:
         raise error("seed", f"must be an integer >= 0, got {data['seed']}")
@@ -369,6 +383,7 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
                 seeds.append(r.arguments[0])
     if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in seeds):
         raise error(RUN_SEED, f"the run seed must be integers >= 0, got {seeds!r}")
+    _check_controllers(controllers, fixed, path, data["scenario"], error)
     n = math.prod(len(v) for v in grid.values()) * (random[0].n if random else 1) * len(controllers)
     if n > MAX_RUNS:
         raise ScenarioError(f"the sweep has {n} runs, more than {MAX_RUNS}", path=source)
@@ -433,6 +448,22 @@ def _check_key(base_text: str, path: Path, key: str, error) -> None:
             raise error(key, f"not a scenario key ({message[message.index('unknown key') :]})") from None
     except WbcError:
         pass
+
+
+def _check_controllers(controllers, fixed: Mapping[str, Any], path: Path, name: str, error) -> None:
+    """Refuse a controller the scenario (with the ``[set]`` values) cannot run, e.g. the
+    generalized transpose with ``[[contacts]]`` (each of its runs would fail)."""
+    values = {k: v for k, v in fixed.items() if k != RUN_SEED}
+    base = _base_data(path)
+    for controller in controllers:
+        try:
+            parse_scenario(_dump_toml(run_scenario_data(base, values, controller)), str(path))
+        except ScenarioError as exc:
+            if exc.key == "controllers":
+                reason = str(exc).split("controllers: ", 1)[-1]
+                raise error("controllers", f"{controller!r} cannot run scenario {name!r}: {reason}") from None
+        except WbcError:
+            pass
 
 
 _PROBE = "__wbc_probe__"

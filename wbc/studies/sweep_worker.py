@@ -45,6 +45,7 @@ def warm_up() -> None:
     import threadpoolctl  # noqa: F401
 
     import wbc.control.qp  # noqa: F401
+    import wbc.control.wholebody  # noqa: F401
     import wbc.sim.run  # noqa: F401
 
 
