@@ -297,12 +297,43 @@ class ControllerEncoder:
 
     def __init__(self, name: str, contact_rows: int | None = None):
         self.contact_rows = contact_rows
+        self.task_rows: int | None = None  # Σ dim of the declared tasks (None: no tasks)
+        self.task_count = 0
         self.name = name
         self.name_field = _pb_string(1, name)
         self.name_driving = self.name_field + b"\x10\x01"
         self.name_not_driving = self.name_field + b"\x10\x00"
         self._status: dict[str, bytes] = {}
         self._hdrs: dict[tuple[int, ...], tuple[bytes, ...]] = {}
+
+    def set_tasks(self, rows: int, count: int) -> None:
+        """Declare the controller's tasks: ``rows`` stacked values, ``count`` tasks."""
+        self.task_rows, self.task_count = int(rows), int(count)
+
+    def _task_fields(self, s: ControllerSample) -> list[bytes]:
+        """Fields 18-20 (fixed-size within a run, written right after the contact fields)."""
+        if self.task_rows is None:
+            raise InvalidInputError(
+                f"controller {self.name!r}: task series given, but the run was begun without tasks "
+                "for it (begin_run(..., tasks={controller: [TaskInfo, ...]}))"
+            )
+        out = []
+        for tag, x, n, what in (
+            (b"\x92\x01", s.task_desired, self.task_rows, "task_desired"),
+            (b"\x9a\x01", s.task_achieved, self.task_rows, "task_achieved"),
+            (b"\xa2\x01", s.task_tracking_error, self.task_count, "task_tracking_error"),
+        ):
+            if x is None:
+                continue
+            a = as_f8(x, f"ControllerSample.{what}")
+            if a.shape[0] != n:
+                raise InvalidInputError(
+                    f"ControllerSample.{what} of {self.name!r} has {a.shape[0]} values; its tasks have {n}"
+                )
+            if n:
+                out.append(_packed_hdr2(tag, n))
+                out.append(a.tobytes())
+        return out
 
     def status_field(self, status: str) -> bytes:
         b = self._status.get(status)
@@ -366,6 +397,8 @@ class ControllerEncoder:
                 parts.append(_packed_hdr2(b"\x82\x01", lam.shape[0]))
                 parts.append(lam.tobytes())
             parts.append(_PACK_CONE(0x89, 0x01, _as_float(s.cone_violation, "cone_violation")))
+        if s.task_desired is not None or s.task_achieved is not None or s.task_tracking_error is not None:
+            parts.extend(self._task_fields(s))
         lim = s.limits_hit
         if len(lim):
             payload = b"".join([_varint(int(i)) for i in lim])
@@ -414,7 +447,31 @@ def encode_plant(p: PlantSample, contact_rows: int | None = None) -> bytes:
         parts.append(_packed(0x52, as_f8(p.contact_slip, "contact_slip")))
     if p.contact_lift is not None:
         parts.append(_packed(0x5A, as_f8(p.contact_lift, "contact_lift")))
+    if p.joint_limit_excess is not None or p.joint_limit_violations is not None:
+        parts.extend(_limit_fields(p))
     return b"".join(parts)
+
+
+def _count(x: Any, what: str) -> int:
+    if isinstance(x, (bool, float, str, bytes)) or not isinstance(x, (int, np.integer)) or x < 0:
+        raise InvalidInputError(f"{what} must be an int >= 0 (a number of joints), got {x!r}")
+    return int(x)
+
+
+def _limit_fields(p: PlantSample) -> list[bytes]:
+    """Fields 12-15: the two excesses (fixed size, always written) then the two counts (varints,
+    omitted when 0), so that the fixed-size prefix of the message stays the same at every step."""
+    pos = _count(p.joint_limit_violations or 0, "joint_limit_violations")
+    vel = _count(p.velocity_limit_violations or 0, "velocity_limit_violations")
+    out = [
+        _PACK_D(0x69, _as_float(p.joint_limit_excess or 0.0, "joint_limit_excess")),
+        _PACK_D(0x79, _as_float(p.velocity_limit_excess or 0.0, "velocity_limit_excess")),
+    ]
+    if pos:
+        out.append(b"\x60" + _varint(pos))
+    if vel:
+        out.append(b"\x70" + _varint(vel))
+    return out
 
 
 _FT_FDS: bytes | None = None

@@ -36,8 +36,9 @@ from wbc.logs.mcap_scan import (
     Scanner,
     scan_file,
 )
+from wbc.logs.samples import JointLimitInfo
 
-__all__ = ["ContactInfo", "Recording", "RunData", "read_recording"]
+__all__ = ["ContactInfo", "JointLimitInfo", "Recording", "RunData", "TaskChannel", "read_recording"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,29 @@ class ContactInfo:
     friction: float
     start: int
     stop: int
+
+
+@dataclass(frozen=True)
+class TaskChannel:
+    """One task of a controller in a run (metadata record ``run/<run>/tasks/<controller>``): as
+    declared (:class:`wbc.logs.samples.TaskInfo`), plus its rows ``start:stop`` in the stacked
+    ``task_desired`` / ``task_achieved`` and its column ``index`` in ``task_tracking_error``."""
+
+    name: str
+    kind: str
+    type: str
+    level: int
+    dim: int
+    components: tuple[str, ...]
+    units: tuple[str, ...]
+    tracking_unit: str
+    start: int
+    stop: int
+    index: int
+
+    def unit(self, row: int) -> str:
+        """The unit of row ``row`` (0-based within the task; ``""`` when not recorded)."""
+        return self.units[row] if row < len(self.units) else ""
 
 
 @dataclass
@@ -68,6 +92,17 @@ class RunData:
     ``plant["contact_forces"]`` is the simulator's stacked λ (N, r), r = the sum of the contact
     dims (r = 0 without contacts; NaN at steps that did not record it), and
     :meth:`contact_force` one contact's rows.
+
+    Tasks: ``tasks[controller]`` lists a controller's tasks (:class:`TaskChannel`; no entry for a
+    controller without declared tasks); its arrays hold "task_desired" and "task_achieved"
+    (N, Σ dim) and "task_tracking_error" (N, number of tasks), shape (N, 0) without tasks, NaN at
+    steps that did not record them; :meth:`task_series` gives one task's columns.
+
+    Joint limits: ``joint_limits`` is what the plant checked (:class:`JointLimitInfo`, None when the
+    run did not record it: every file written before these fields existed), and
+    ``plant["joint_limit_violations"]``, ``"joint_limit_excess"`` (rad or m),
+    ``"velocity_limit_violations"``, ``"velocity_limit_excess"`` (rad/s or m/s) are (N,) per
+    step, NaN when not recorded.
     """
 
     name: str
@@ -86,6 +121,8 @@ class RunData:
     summary: dict[str, str] = field(default_factory=dict)  # metadata "run/<run>/summary"
     completed: bool = False  # end_run was recorded
     contacts: list[ContactInfo] = field(default_factory=list)
+    tasks: dict[str, list[TaskChannel]] = field(default_factory=dict)
+    joint_limits: JointLimitInfo | None = None
 
     @property
     def n_steps(self) -> int:
@@ -100,6 +137,28 @@ class RunData:
                 return lam["contact_forces"][:, c.start : c.stop]
         raise KeyError(
             f"run {self.name!r} has no contact {contact!r}; contacts: {[c.frame for c in self.contacts]}"
+        )
+
+    def task_series(self, task: str, controller: str | None = None) -> dict[str, np.ndarray]:
+        """One task's ``"desired"`` and ``"achieved"`` (N, dim) and ``"tracking_error"`` (N,)
+        series, of ``controller`` (default: the only controller with tasks, else an error)."""
+        if controller is None:
+            if len(self.tasks) != 1:
+                raise KeyError(
+                    f"run {self.name!r}: name the controller, tasks are recorded for {sorted(self.tasks)}"
+                )
+            controller = next(iter(self.tasks))
+        for t in self.tasks.get(controller, ()):
+            if t.name == task:
+                c = self.controllers[controller]
+                return {
+                    "desired": c["task_desired"][:, t.start : t.stop],
+                    "achieved": c["task_achieved"][:, t.start : t.stop],
+                    "tracking_error": c["task_tracking_error"][:, t.index],
+                }
+        raise KeyError(
+            f"run {self.name!r} has no task {task!r} of {controller!r}; tasks: "
+            f"{[t.name for t in self.tasks.get(controller, ())]}"
         )
 
 
@@ -206,6 +265,74 @@ def _contacts(md: dict[str, str] | None) -> list[ContactInfo]:
     return out
 
 
+def _tasks(md: dict[str, str] | None) -> list[TaskChannel]:
+    """The tasks of one controller from its ``run/<run>/tasks/<controller>`` record."""
+    if not md or "tasks" not in md:
+        return []
+    import json
+
+    try:
+        out = []
+        start = 0
+        for i, it in enumerate(json.loads(md["tasks"])):
+            dim = int(it["dim"])
+            if dim < 0:
+                raise ValueError(f"dim {dim}")
+            comps = tuple(str(x) for x in it.get("components") or ()) or tuple(str(r) for r in range(dim))
+            out.append(
+                TaskChannel(
+                    name=str(it["name"]),
+                    kind=str(it.get("kind", "")),
+                    type=str(it.get("type", "")),
+                    level=int(it.get("level", 0)),
+                    dim=dim,
+                    components=comps,
+                    units=tuple(str(x) for x in it.get("units") or ()),
+                    tracking_unit=str(it.get("tracking_unit", "")),
+                    start=start,
+                    stop=start + dim,
+                    index=i,
+                )
+            )
+            start += dim
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as e:
+        raise CorruptRecord(f"the tasks metadata is malformed: {e}") from e
+    return out
+
+
+def _joint_limits(md: dict[str, str] | None) -> JointLimitInfo | None:
+    """What the plant checked, from the ``run/<run>/joint_limits`` record (None: not recorded)."""
+    if not md or "position" not in md:
+        return None
+    import json
+
+    def num(x: Any) -> float:
+        return math.nan if x is None else float(x)
+
+    try:
+        pos = json.loads(md["position"])
+        vel = json.loads(md.get("velocity", "[]"))
+        return JointLimitInfo(
+            position_joints=tuple(str(p["joint"]) for p in pos),
+            lower=tuple(num(p["lower"]) for p in pos),
+            upper=tuple(num(p["upper"]) for p in pos),
+            velocity_joints=tuple(str(p["joint"]) for p in vel),
+            velocity=tuple(num(p["limit"]) for p in vel),
+            position_tolerance=float(md.get("position_tolerance", "nan")),
+            velocity_tolerance=float(md.get("velocity_tolerance", "nan")),
+        )
+    except (ValueError, TypeError, KeyError, RecursionError) as e:
+        raise CorruptRecord(f"the joint_limits metadata is malformed: {e}") from e
+
+
+_LIMIT_FIELDS = (
+    "joint_limit_violations",
+    "joint_limit_excess",
+    "velocity_limit_violations",
+    "velocity_limit_excess",
+)
+
+
 def _contact_rows(a: Any, n: int, rows: int) -> np.ndarray:
     """Contact forces (n, rows): NaN where a step has none; (n, 0) for a run without contacts."""
     arr = np.asarray(a, dtype=np.float64)
@@ -225,6 +352,8 @@ def _build_run(
     schemas_by_ch: dict[int, Any],
     summary: dict[str, str] | None,
     contacts_md: dict[str, str] | None = None,
+    tasks_md: dict[str, dict[str, str]] | None = None,
+    limits_md: dict[str, str] | None = None,
 ) -> RunData:
     def times_of(cid: int) -> np.ndarray:
         return np.asarray(sc.times[cid], dtype=np.int64)
@@ -241,6 +370,8 @@ def _build_run(
     time_s = ref_ns / 1e9
     contacts = _contacts(contacts_md)
     rows = sum(c.dim for c in contacts)
+    tasks = {c: t for c, t in ((c, _tasks(md)) for c, md in (tasks_md or {}).items()) if t}
+    limits = _joint_limits(limits_md)
 
     # plant
     plant: dict[str, np.ndarray] = {}
@@ -252,11 +383,19 @@ def _build_run(
             if f not in cols:
                 continue
             plant[f] = _take(np.asarray(cols[f], dtype=np.float64), idx)
+        if limits is not None:
+            for f in _LIMIT_FIELDS:
+                if f in cols:
+                    kind = np.int64 if f.endswith("violations") else np.float64
+                    plant[f] = _take(np.asarray(cols[f], dtype=kind), idx)
     else:
         for f in _PLANT_FIELDS:
             w = _PLANT_WIDTH.get(f)
             plant[f] = np.full((n,) if w is None else (n, w), np.nan)
     plant["contact_forces"] = _contact_rows(plant.get("contact_forces", ()), n, rows)
+    for f in _LIMIT_FIELDS:  # NaN when the run did not record them
+        if f not in plant:
+            plant[f] = np.full(n, np.nan)
     for f in ("contact_slip", "contact_lift"):  # per contact frame; NaN when the plant has none
         plant[f] = _contact_rows(plant.get(f, ()), n, len(contacts))
     plant_time = plant.pop("time_s", None)
@@ -339,6 +478,15 @@ def _build_run(
         c["contact_forces"] = _contact_rows(_take(lam, idx) if lam is not None else (), n, rows)
         cone = dec.get("cone_violation")
         c["cone_violation"] = _take(np.asarray(cone, np.float64), idx) if cone is not None else np.zeros(n)
+        ctasks = tasks.get(cname, [])
+        trows = sum(t.dim for t in ctasks)
+        for f, width in (
+            ("task_desired", trows),
+            ("task_achieved", trows),
+            ("task_tracking_error", len(ctasks)),
+        ):
+            col = dec.get(f)
+            c[f] = _contact_rows(_take(col, idx) if col is not None and width else (), n, width)
         controllers[cname] = c
 
     summary = summary or {}
@@ -359,6 +507,8 @@ def _build_run(
         summary=dict(summary),
         completed=summary.get("wbc.completed") == "true",
         contacts=contacts,
+        tasks=tasks,
+        joint_limits=limits,
     )
 
 
@@ -439,6 +589,12 @@ def _assemble(sc: Scanner, idx: RecordingIndex) -> Recording:
             schemas_by_ch,
             idx.metadata.get(f"run/{r}/summary"),
             idx.metadata.get(f"run/{r}/contacts"),
+            {
+                name.rsplit("/", 1)[1]: md
+                for name, md in idx.metadata.items()
+                if name.startswith(f"run/{r}/tasks/") and name.count("/") == 3
+            },
+            idx.metadata.get(f"run/{r}/joint_limits"),
         )
         for r in order
     }

@@ -74,9 +74,11 @@ from wbc.logs.samples import (
     WORLD_FRAME,
     WRITER_NAME,
     ControllerSample,
+    JointLimitInfo,
     LinkPose,
     LinkPoses,
     PlantSample,
+    TaskInfo,
     topic_controller,
     topic_joint_states,
     topic_plant,
@@ -108,6 +110,8 @@ class _Run:
         "tf_names",
         "contacts",
         "contact_rows",
+        "tasks",
+        "joint_limits",
     )
 
     def __init__(self, name: str):
@@ -120,6 +124,8 @@ class _Run:
         self.tf_names: tuple[Any, Any] = (None, None)
         self.contacts: list[tuple[str, int, float | None]] = []
         self.contact_rows: int | None = None
+        self.tasks: dict[str, list[TaskInfo]] = {}
+        self.joint_limits: JointLimitInfo | None = None
 
 
 def _check_name(kind: str, name: Any) -> str:
@@ -191,6 +197,91 @@ def _contacts_metadata(contacts: list[tuple[str, int, float | None]]) -> dict[st
         "rows": str(sum(d for _, d, _ in contacts)),
         "convention": "lambda stacked in this order, [force; moment] per contact in the contact "
         "frame (normal +z), N and N m",
+    }
+
+
+def _check_tasks(tasks: Any, controllers: Sequence[str]) -> dict[str, list[TaskInfo]]:
+    """``{controller: [TaskInfo, ...]}`` checked: declared controllers, distinct task names,
+    kinds and dimensions that make sense, as many components and units as rows."""
+    if tasks is None:
+        return {}
+    if not isinstance(tasks, Mapping):
+        raise InvalidInputError(f"tasks must map controller names to lists of TaskInfo, got {tasks!r}")
+    out: dict[str, list[TaskInfo]] = {}
+    for ctrl, items in tasks.items():
+        if ctrl not in controllers:
+            raise InvalidInputError(f"tasks of controller {ctrl!r}, which is not among {list(controllers)}")
+        if isinstance(items, (str, bytes)) or not isinstance(items, Sequence):
+            raise InvalidInputError(f"tasks of {ctrl!r} must be a sequence of TaskInfo, got {items!r}")
+        checked = []
+        for t in items:
+            if not isinstance(t, TaskInfo):
+                raise InvalidInputError(f"tasks of {ctrl!r} must be TaskInfo objects, got {t!r}")
+            if not isinstance(t.name, str) or not t.name:
+                raise InvalidInputError(f"task names must be non-empty strings, got {t.name!r}")
+            if t.kind not in ("force", "motion"):
+                raise InvalidInputError(f"task {t.name!r}: kind must be 'force' or 'motion', got {t.kind!r}")
+            if isinstance(t.dim, bool) or not isinstance(t.dim, (int, np.integer)) or t.dim < 0:
+                raise InvalidInputError(f"task {t.name!r}: dim must be an int >= 0, got {t.dim!r}")
+            for what in ("components", "units"):
+                vals = getattr(t, what)
+                if len(vals) not in (0, t.dim) or not all(isinstance(x, str) for x in vals):
+                    raise InvalidInputError(
+                        f"task {t.name!r}: {what} must be {t.dim} strings (one per row) or empty"
+                    )
+            checked.append(t)
+        names = [t.name for t in checked]
+        if len(set(names)) != len(names):
+            raise InvalidInputError(f"duplicate task names of controller {ctrl!r}: {names}")
+        out[ctrl] = checked
+    return out
+
+
+def _tasks_metadata(controller: str, tasks: list[TaskInfo]) -> dict[str, str]:
+    import json
+
+    items = [
+        {
+            "name": t.name,
+            "kind": t.kind,
+            "type": t.type,
+            "level": int(t.level),
+            "dim": int(t.dim),
+            "components": list(t.components) or [str(i) for i in range(t.dim)],
+            "units": list(t.units),
+            "tracking_unit": t.tracking_unit,
+        }
+        for t in tasks
+    ]
+    return {
+        "controller": controller,
+        "tasks": json.dumps(items),
+        "rows": str(sum(t.dim for t in tasks)),
+        "convention": "task_desired and task_achieved stacked in this order (dim rows per task): "
+        "force tasks N and N m, motion tasks their acceleration m/s^2 and rad/s^2; "
+        "task_tracking_error one per task (m or rad, tracking_unit), NaN: no target",
+    }
+
+
+def _joint_limits_metadata(info: JointLimitInfo) -> dict[str, str]:
+    import json
+
+    if not isinstance(info, JointLimitInfo):
+        raise InvalidInputError(f"joint_limits must be a JointLimitInfo, got {info!r}")
+    return {
+        "position": json.dumps(
+            [
+                {"joint": j, "lower": lo, "upper": hi}
+                for j, lo, hi in zip(info.position_joints, info.lower, info.upper, strict=True)
+            ]
+        ),
+        "velocity": json.dumps(
+            [{"joint": j, "limit": vm} for j, vm in zip(info.velocity_joints, info.velocity, strict=True)]
+        ),
+        "position_tolerance": repr(float(info.position_tolerance)),
+        "velocity_tolerance": repr(float(info.velocity_tolerance)),
+        "convention": "per step: joints beyond a limit by more than the tolerance (rad or m; "
+        "rad/s or m/s) and the largest excess (0 inside)",
     }
 
 
@@ -465,6 +556,8 @@ class Recorder:
         joint_names: Sequence[str],
         controllers: Sequence[str],
         contacts: Sequence[tuple[str, int] | tuple[str, int, float | None]] = (),
+        tasks: Mapping[str, Sequence[TaskInfo]] | None = None,
+        joint_limits: JointLimitInfo | None = None,
     ) -> None:
         """Register the channels of a new run. ``joint_names``: the 1-DoF joints of the joint
         states, in the order of ``joint_positions``; ``controllers``: the controller names.
@@ -475,7 +568,13 @@ class Recorder:
         absent: unknown, e.g. a grasp). Written right away as the metadata record
         ``run/<run>/contacts``; the steps may then carry ``contact_forces`` (and
         ``cone_violation``). Without contacts nothing is written and the samples'
-        ``contact_forces`` must be None."""
+        ``contact_forces`` must be None.
+
+        ``tasks``: per controller, its tasks (:class:`~wbc.logs.samples.TaskInfo`) in the order
+        of the stacked ``task_desired`` / ``task_achieved`` of its samples; written as the
+        metadata record ``run/<run>/tasks/<controller>``. ``joint_limits``: the limits the plant
+        checks (:class:`~wbc.logs.samples.JointLimitInfo`), written as ``run/<run>/joint_limits``;
+        the plant samples may then carry the violation counts."""
         self._check_open()
         _check_name("run", run)
         if run == "robot_description":
@@ -493,10 +592,14 @@ class Recorder:
             raise InvalidInputError(f"duplicate controller names: {controllers}")
         contact_list = _check_contacts(contacts)
         rows = sum(d for _, d, _ in contact_list) if contact_list else None
+        task_map = _check_tasks(tasks, controllers)
+        limits_md = _joint_limits_metadata(joint_limits) if joint_limits is not None else None
 
         st = _Run(run)
         st.contacts = contact_list
         st.contact_rows = rows
+        st.tasks = task_map
+        st.joint_limits = joint_limits
         st.joint_names = joint_names
         st.controllers = controllers
         st.js_enc = JointStateEncoder(joint_names)
@@ -528,6 +631,13 @@ class Recorder:
             if contact_list:
                 self._flush_chunk()
                 w.add_metadata(f"run/{run}/contacts", _contacts_metadata(contact_list))
+            for c, task_list in task_map.items():
+                st.ctrl[c][1].set_tasks(sum(t.dim for t in task_list), len(task_list))
+                self._flush_chunk()
+                w.add_metadata(f"run/{run}/tasks/{c}", _tasks_metadata(c, task_list))
+            if limits_md is not None:
+                self._flush_chunk()
+                w.add_metadata(f"run/{run}/joint_limits", limits_md)
         except OSError as e:
             raise RecordingError(f"writing {str(self.path)!r} failed: {e.strerror or e}") from e
         finally:
@@ -647,6 +757,13 @@ class Recorder:
                 f"{eff.shape[0]}"
             )
         js_data = st.js_enc.encode(t_ns, pos, vel, eff)
+        if st.joint_limits is None and (
+            plant.joint_limit_violations is not None or plant.joint_limit_excess is not None
+        ):
+            raise InvalidInputError(
+                f"run {run!r}: joint-limit violations given, but the run was begun without "
+                "joint_limits (begin_run(..., joint_limits=JointLimitInfo(...)))"
+            )
         plant_data = encode_plant(plant, st.contact_rows)
         msgs = [(st.tf_ch, tf_data), (st.js_ch, js_data), (st.plant_ch, plant_data)]
         ctrl = st.ctrl

@@ -17,11 +17,13 @@ __all__ = [
     "ControllerSample",
     "FORMAT_VERSION",
     "JOINT_STATE_MSGDEF",
+    "JointLimitInfo",
     "LinkPose",
     "LinkPoses",
     "PlantSample",
     "STRING_MSGDEF",
     "TOPIC_ROBOT_DESCRIPTION",
+    "TaskInfo",
     "topic_controller",
     "topic_joint_states",
     "topic_plant",
@@ -134,6 +136,13 @@ class ControllerSample:
     contact_forces: np.ndarray | None = None
     #: how far λ is outside the friction cones, N (0 inside)
     cone_violation: float = 0.0
+    #: per-task series of a controller begun with ``tasks`` (:class:`TaskInfo`): the tasks'
+    #: desired and achieved values stacked in the declared order (Σ dim each; force tasks N or
+    #: N·m, motion tasks their acceleration, m/s² or rad/s²) and one tracking error per task (NaN:
+    #: the task has no target); None: not recorded
+    task_desired: np.ndarray | None = None
+    task_achieved: np.ndarray | None = None
+    task_tracking_error: np.ndarray | None = None
 
 
 @dataclass(slots=True)
@@ -154,3 +163,60 @@ class PlantSample:
     #: above the floor (m), from a plant whose contacts can slip and lift (MuJoCo); None: not recorded
     contact_slip: np.ndarray | None = None
     contact_lift: np.ndarray | None = None
+    #: joint-limit violations of this state (a run begun with ``joint_limits``): joints outside
+    #: their position limits and the largest excess (rad or m), joints above their velocity
+    #: limits and the largest excess (rad/s or m/s); None: not recorded
+    joint_limit_violations: int | None = None
+    joint_limit_excess: float | None = None
+    velocity_limit_violations: int | None = None
+    velocity_limit_excess: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TaskInfo:
+    """One task of a controller, declared when a run begins (``begin_run(tasks=...)``, metadata
+    record ``run/<run>/tasks/<controller>``).
+
+    Attributes:
+        name: the task's name (unique within the controller).
+        kind: ``"force"`` (values are forces, N or N·m) or ``"motion"`` (values are task
+            accelerations, m/s² or rad/s²).
+        dim: its rows in the stacked ``task_desired`` / ``task_achieved``.
+        type: what the task is (``"force"``, ``"frame"``, ``"com"``, ``"posture"``,
+            ``"base_orientation"``; free text for other controllers).
+        level: its priority level, 1 = highest (0: none).
+        components: a label per row (e.g. ``"x"``, ``"rz"``, a joint name); default ``"0"``, ``"1"`` …
+        units: the unit of each row (e.g. ``"N"``, ``"N m"``, ``"m/s^2"``); default none.
+        tracking_unit: the unit of its tracking error (``"m"``, ``"rad"``); ``""``: the task has no
+            target, its tracking error is NaN.
+    """
+
+    name: str
+    kind: str
+    dim: int
+    type: str = ""
+    level: int = 0
+    components: tuple[str, ...] = ()
+    units: tuple[str, ...] = ()
+    tracking_unit: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class JointLimitInfo:
+    """The joint limits a plant checks, declared when a run begins (``begin_run(joint_limits=...)``,
+    metadata record ``run/<run>/joint_limits``); the steps then carry the violation counts.
+
+    Attributes:
+        position_joints: joints whose position limits are checked, with ``lower`` and ``upper``
+            (rad or m).
+        velocity_joints: joints whose velocity limits are checked, with ``velocity`` (rad/s, m/s).
+        position_tolerance, velocity_tolerance: beyond a limit by more than this is a violation.
+    """
+
+    position_joints: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    velocity_joints: tuple[str, ...]
+    velocity: tuple[float, ...]
+    position_tolerance: float
+    velocity_tolerance: float

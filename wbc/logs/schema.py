@@ -57,6 +57,9 @@ CONTROLLER_STEP_FIELDS: tuple[tuple[str, int, int, int], ...] = (
     ("force_angle_rad", 15, _F.TYPE_DOUBLE, _OPT),
     ("contact_forces", 16, _F.TYPE_DOUBLE, _REP),
     ("cone_violation", 17, _F.TYPE_DOUBLE, _OPT),
+    ("task_desired", 18, _F.TYPE_DOUBLE, _REP),
+    ("task_achieved", 19, _F.TYPE_DOUBLE, _REP),
+    ("task_tracking_error", 20, _F.TYPE_DOUBLE, _REP),
 )
 
 PLANT_STATE_FIELDS: tuple[tuple[str, int, int, int], ...] = (
@@ -71,6 +74,10 @@ PLANT_STATE_FIELDS: tuple[tuple[str, int, int, int], ...] = (
     ("contact_forces", 9, _F.TYPE_DOUBLE, _REP),
     ("contact_slip", 10, _F.TYPE_DOUBLE, _REP),
     ("contact_lift", 11, _F.TYPE_DOUBLE, _REP),
+    ("joint_limit_violations", 12, _F.TYPE_INT32, _OPT),
+    ("joint_limit_excess", 13, _F.TYPE_DOUBLE, _OPT),
+    ("velocity_limit_violations", 14, _F.TYPE_INT32, _OPT),
+    ("velocity_limit_excess", 15, _F.TYPE_DOUBLE, _OPT),
 )
 
 PROTO_SOURCE = """\
@@ -99,6 +106,14 @@ message ControllerStep {
                                       // [N, N m]; absent in runs without contacts
   double cone_violation = 17;         // how far lambda is outside the friction cones [N]
                                       // (0 inside); absent in runs without contacts
+  repeated double task_desired = 18;  // per task of the controller (metadata record
+                                      // run/<run>/tasks/<controller>), stacked in its order:
+                                      // what the task asks (force tasks: force [N, N m];
+                                      // motion tasks: desired acceleration [m/s2, rad/s2]);
+                                      // absent for controllers without declared tasks
+  repeated double task_achieved = 19; // what the torques give each task, same rows and units
+  repeated double task_tracking_error = 20; // one per task: distance of the task from its
+                                      // target [m or rad]; NaN for a task without target
 }
 
 // State of the simulated robot at one step (topic /<run>/plant).
@@ -120,6 +135,13 @@ message PlantState {
   repeated double contact_lift = 11;  // per contact frame: height of its origin above the
                                       // floor z = 0 [m] (< 0: a soft contact's penetration);
                                       // as contact_slip
+  int32 joint_limit_violations = 12;  // joints outside their URDF position limits by more
+                                      // than the tolerance (metadata run/<run>/joint_limits)
+  double joint_limit_excess = 13;     // largest distance beyond a position limit [rad or m]
+                                      // (0 inside)
+  int32 velocity_limit_violations = 14; // joints whose |v| exceeds the velocity limit
+  double velocity_limit_excess = 15;  // largest |v| - v_max [rad/s or m/s] (0 inside);
+                                      // 12-15 absent in runs whose plant declared no limits
 }
 """
 
