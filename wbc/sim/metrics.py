@@ -1,5 +1,6 @@
 """Per-run metrics of a closed-loop simulation: force ratio and angle, tracking error, settling time,
-limit hits and solve-time statistics, accumulated step by step in bounded memory.
+limit hits, solve-time statistics, the plant's joint-limit violations and the whole-body
+controller's per-task errors, accumulated step by step in bounded memory.
 """
 
 from __future__ import annotations
@@ -15,6 +16,32 @@ from wbc.control.controllers import Command
 
 
 # ---------------------------------------------------------------- metrics
+
+
+@dataclass
+class TaskMetrics:
+    """One task of a whole-body controller over a run (:mod:`wbc.sim.task_series`).
+
+    Attributes:
+        controller, name, type, kind, level, dim: which task (level 1 = highest).
+        unit: the unit(s) of its values (``"N"``; ``"m/s^2"`` …); tracking_unit: of its tracking
+            error (``""``: no target).
+        error_rms, error_max: RMS and largest ‖achieved − desired‖ over the steps, in ``unit``.
+        tracking_rms, tracking_final: RMS and last tracking error (NaN without target).
+    """
+
+    controller: str
+    name: str
+    type: str
+    kind: str
+    level: int
+    dim: int
+    unit: str
+    tracking_unit: str
+    error_rms: float
+    error_max: float
+    tracking_rms: float
+    tracking_final: float
 
 
 @dataclass
@@ -41,6 +68,13 @@ class RunMetrics:
         base_height_change_max: largest |z − z₀| of the free-flyer base, m (contacts only).
         per_controller_cone_violation: largest cone violation that each controller's torques
             would have caused, N.
+        joint_limit_violation_steps: steps at which a joint was outside its URDF position limits
+            (beyond :data:`wbc.sim.joint_limits.POSITION_TOLERANCE`); joint_limit_excess_max: the
+            largest distance beyond one, rad or m (NaN: not measured).
+        velocity_limit_violation_steps, velocity_limit_excess_max: the same for the velocity
+            limits, rad/s or m/s.
+        tasks: per task of the whole-body controller, its errors (:class:`TaskMetrics`; empty
+            without that controller).
     """
 
     driver: str
@@ -67,12 +101,24 @@ class RunMetrics:
     contact_drift_max: float = float("nan")
     base_height_change_max: float = float("nan")
     per_controller_cone_violation: dict[str, float] = field(default_factory=dict)
+    joint_limit_violation_steps: int = 0
+    joint_limit_excess_max: float = float("nan")
+    velocity_limit_violation_steps: int = 0
+    velocity_limit_excess_max: float = float("nan")
+    tasks: list[TaskMetrics] = field(default_factory=list)
 
     def as_strings(self) -> dict[str, str]:
-        """Flat string dictionary (for MCAP metadata)."""
+        """Flat string dictionary (for MCAP metadata); a task's fields as
+        ``task.<controller>.<task>.<field>``."""
         out = {}
         for key, value in self.__dict__.items():
-            if isinstance(value, dict):
+            if key == "tasks":
+                for tm in value:
+                    prefix = f"task.{tm.controller}.{tm.name}."
+                    for k, v in tm.__dict__.items():
+                        if k not in ("controller", "name"):
+                            out[prefix + k] = repr(v) if isinstance(v, float) else str(v)
+            elif isinstance(value, dict):
                 for k, v in value.items():
                     out[f"{key}.{k}"] = repr(float(v))
             else:
@@ -205,6 +251,20 @@ class _MetricsAccumulator:
             cv = getattr(cmd, "cone_violation", 0.0)
             if cv > per.get(name, 0.0) or name not in per:
                 per[name] = float(cv)
+
+    def add_limits(self, lim) -> None:
+        """The plant's joint-limit violations at one step (:class:`wbc.sim.joint_limits.LimitViolations`)."""
+        m = self.m
+        if m.joint_limit_excess_max != m.joint_limit_excess_max:  # first call
+            m.joint_limit_excess_max = m.velocity_limit_excess_max = 0.0
+        if lim.position_count:
+            m.joint_limit_violation_steps += 1
+        if lim.position_excess > m.joint_limit_excess_max:
+            m.joint_limit_excess_max = lim.position_excess
+        if lim.velocity_count:
+            m.velocity_limit_violation_steps += 1
+        if lim.velocity_excess > m.velocity_limit_excess_max:
+            m.velocity_limit_excess_max = lim.velocity_excess
 
     def finish(self, wall: float, interrupted: bool) -> RunMetrics:
         m, n = self.m, self.n

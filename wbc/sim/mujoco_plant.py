@@ -62,6 +62,7 @@ import pinocchio as pin
 from wbc.exceptions import InvalidInputError, ModelError, ScenarioError
 from wbc.model.contacts import Contact, as_contacts
 from wbc.model.robot import Robot
+from wbc.sim.joint_limits import JointLimitMonitor, LimitViolations
 
 try:  # a runtime dependency; imported lazily so that a broken install names the fix
     import mujoco
@@ -473,6 +474,7 @@ class MujocoPlant:
             raise InvalidInputError(f"dt must be a finite number > 0 (s), got {dt!r}")
         self.robot, self.dt = robot, dt
         self.contacts = as_contacts(contacts)
+        self.joint_limits = JointLimitMonitor(robot.model)
         if self.contacts and q0 is None:
             q0 = robot.neutral()
         self.mjmodel, self.geometry, self.settings = build_mujoco_model(
@@ -513,6 +515,12 @@ class MujocoPlant:
             if touch
             else np.zeros(0, dtype=int)
         )
+
+    def limit_violations(self, q: np.ndarray, v: np.ndarray) -> LimitViolations:
+        """The joints of the state (q, v) outside their URDF position and velocity limits, counted
+        in the Pinocchio state as :meth:`wbc.sim.plant.Plant.limit_violations` (MuJoCo's own
+        joint limits, where the model has them, push back; this counts what remains)."""
+        return self.joint_limits.check(q, v)
 
     # ------------------------------------------------------------------ state
     def _set_start(self, q0: np.ndarray) -> None:

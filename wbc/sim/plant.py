@@ -2,6 +2,8 @@
 
 The plant integrates the full robot with a fixed step (RK4, with Runge–Kutta–Munthe-Kaas on the free
 flyer, or semi-implicit Euler) under a zero-order hold of the torques; zero torque on passive joints.
+It does not stop a joint at its URDF limits; it counts the joints outside them
+(:meth:`Plant.limit_violations`, :mod:`wbc.sim.joint_limits`), which every run records.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from wbc.exceptions import ModelError, ScenarioError, UnknownJointError, Unknown
 from wbc.model.catalog import ROBOTS, is_known_robot, robot_spec
 from wbc.model.robot import Robot
 from wbc.model.task import Task
+from wbc.sim.joint_limits import JointLimitMonitor, LimitViolations
 from wbc.sim.scenario import Scenario
 
 # ---------------------------------------------------------------- building the robot
@@ -140,6 +143,12 @@ class Plant:
             for j in range(1, robot.model.njoints)
             if robot.model.joints[j].shortname() == "JointModelFreeFlyer"
         ]
+        self.joint_limits = JointLimitMonitor(robot.model)
+
+    def limit_violations(self, q: np.ndarray, v: np.ndarray) -> LimitViolations:
+        """The joints of the state (q, v) outside their URDF position and velocity limits
+        (:class:`wbc.sim.joint_limits.JointLimitMonitor`)."""
+        return self.joint_limits.check(q, v)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ = ABA(q, v, τ)."""

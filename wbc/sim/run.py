@@ -30,6 +30,7 @@ from wbc.sim.metrics import RunMetrics, _MetricsAccumulator
 from wbc.sim.plant import Plant, build_robot, initial_state, scenario_task
 from wbc.sim.reference import Reference
 from wbc.sim.scenario import Scenario
+from wbc.sim.task_series import task_series_of
 from wbc.util.provenance import git_commit, package_versions
 
 # ---------------------------------------------------------------- the run
@@ -171,6 +172,8 @@ def simulate(
     terms = compute_terms(robot, q, task, v)
     ref = Reference(sc, task, terms.frame_placement.translation.copy(), terms.frame_placement.rotation.copy())
     acc = _MetricsAccumulator(driver, steps, dt, sc.settle_tolerance, controllers)
+    task_series = task_series_of(controllers, "" if ref.is_force else ("m" if ref.lin.size else "rad"))
+    limit_check = getattr(plant, "limit_violations", None)
     z0 = float(q[2]) if contacts and robot.has_free_flyer else None
     row = 0
     for c in contacts:
@@ -199,6 +202,8 @@ def simulate(
             joint_names=joint_names,
             controllers=list(sc.controllers),
             contacts=[(c.frame, c.dim, c.friction if c.unilateral else None) for c in contacts],
+            tasks={ts.name: ts.infos for ts in task_series},
+            joint_limits=plant.joint_limits.info() if limit_check is not None else None,
         )
         # one sample object per stream, refilled every step (the recorder encodes at once)
         plant_sample = PlantSample(
@@ -224,6 +229,9 @@ def simulate(
             for n, c in items
         ]
         record = list(zip(samples, [n for n, _ in items], strict=True))
+        for ts in task_series:  # arrays refilled in place at every step
+            s = samples[[n for n, _ in items].index(ts.name)]
+            s.task_desired, s.task_achieved, s.task_tracking_error = ts.desired, ts.achieved, ts.tracking
     start = time.perf_counter()
     interrupted = False
     progress_every = max(1, steps // 200)
@@ -249,6 +257,9 @@ def simulate(
                     error = float(np.linalg.norm((target - p)[lin]))
                 else:
                     error = float(np.linalg.norm(pin.log3(ref.r0 @ rot.T)))
+            for ts in task_series:
+                ts.step(q, error)
+            lim = limit_check(q, v) if limit_check is not None else None
             tau_full = np.zeros(nv)
             tau_full[act] = drive.tau_applied
             # the plant first: with contacts its forces at (q, v, τ) are recorded with this step
@@ -258,6 +269,10 @@ def simulate(
                 ps.time_s, ps.q, ps.v, ps.ee_position, ps.target_position = t, q, v, p, target
                 ps.tracking_error = 0.0 if error != error else error
                 ps.momentum, ps.kinetic_energy = plant.momentum_and_energy(q, v)
+                if lim is not None:
+                    ps.joint_limit_violations, ps.joint_limit_excess = lim.position_count, lim.position_excess
+                    ps.velocity_limit_violations = lim.velocity_count
+                    ps.velocity_limit_excess = lim.velocity_excess
                 if contacts:
                     ps.contact_forces = plant.contact_forces
                     if motion is not None:  # a plant whose contacts can slip and lift (MuJoCo)
@@ -289,6 +304,10 @@ def simulate(
             acc.add(i, error, commands, fd)
             if contacts:
                 acc.add_contacts(plant, commands, q, z0)
+            if lim is not None:
+                acc.add_limits(lim)
+            for ts in task_series:
+                ts.add()
             q, v = q_next, v_next
             # one dot product each; the exact test only when it fails (overflow of a finite state)
             if not math.isfinite(q @ q + v @ v) and not (np.isfinite(q).all() and np.isfinite(v).all()):
@@ -301,6 +320,7 @@ def simulate(
     except KeyboardInterrupt:
         interrupted = True
     metrics = acc.finish(time.perf_counter() - start, interrupted)
+    metrics.tasks = [tm for ts in task_series for tm in ts.metrics()]
     if rec is not None:
         rec.end_run(run, metrics.as_strings(), completed=not interrupted)
     if interrupted:

@@ -27,7 +27,7 @@ MANIFEST = "sweep.json"
 METRIC_COLUMNS: tuple[tuple[str, str], ...] = tuple(
     (f.name, "int64" if f.type in ("int", int) else "bool" if f.type in ("bool", bool) else "float64")
     for f in fields(RunMetrics)
-    if f.name != "driver" and f.type not in ("dict[str, float]",)
+    if f.name != "driver" and f.type in ("int", "float", "bool", int, float, bool)
 )
 """The scalar fields of :class:`wbc.sim.metrics.RunMetrics`, as (column, Arrow type)."""
 
