@@ -68,6 +68,8 @@ def print_metrics(results, wide: bool = False) -> None:
         ]
         print_table(head, body)
     _print_contact_metrics(results, wide)
+    _print_joint_limits(results)
+    _print_task_metrics(results)
 
 
 def _print_wide(results) -> None:
@@ -142,6 +144,65 @@ def _print_contact_metrics(results, wide: bool) -> None:
             ),
         )
         for m in contact
+    ]
+    print_table(head, body)
+
+
+def _print_joint_limits(results) -> None:
+    """The plant's URDF joint-limit violations per run (steps beyond a limit, worst excess)."""
+    measured = [m for m in results if not math.isnan(m.joint_limit_excess_max)]
+    if not measured:
+        return
+    print()
+    head = (
+        ("", "position limits", "worst excess", "velocity limits", "worst excess"),
+        ("driver", "violating steps", "(rad or m)", "violating steps", "(rad/s or m/s)"),
+    )
+    body = [
+        (
+            m.driver,
+            str(m.joint_limit_violation_steps),
+            _fmt(m.joint_limit_excess_max, digits=3),
+            str(m.velocity_limit_violation_steps),
+            _fmt(m.velocity_limit_excess_max, digits=3),
+        )
+        for m in results
+        if m in measured
+    ]
+    print_table(head, body)
+
+
+def _clip(text: str, width: int) -> str:
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def _print_task_metrics(results) -> None:
+    """Per task of the whole-body controller, in every run: ‖achieved − desired‖ (RMS, max) and
+    the tracking error (RMS, final)."""
+    rows = [(m, tm) for m in results for tm in m.tasks]
+    if not rows:
+        return
+    print()
+    print("tasks of the whole-body controller (error = |achieved - desired|; in a run another")
+    print("controller drives: what it would have commanded there)")
+    head = (
+        ("", "", "", "", "error", "error", "", "tracking", "tracking", ""),
+        ("driver", "task", "type", "lvl", "RMS", "max", "unit", "RMS", "final", "unit"),
+    )
+    body = [
+        (
+            _clip(m.driver, 12),
+            _clip(tm.name if tm.controller == "wholebody" else f"{tm.controller}:{tm.name}", 16),
+            _clip(tm.type, 10),
+            str(tm.level),
+            _fmt(tm.error_rms, digits=3),
+            _fmt(tm.error_max, digits=3),
+            _clip(tm.unit, 9),
+            _fmt(tm.tracking_rms, digits=3),
+            _fmt(tm.tracking_final, digits=3),
+            tm.tracking_unit or "-",
+        )
+        for m, tm in rows
     ]
     print_table(head, body)
 
