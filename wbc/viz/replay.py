@@ -19,6 +19,9 @@ What the .rrd holds (``docs/replay.md`` has the full description):
   and the run's name label (``label``).
 * ``/plots/<panel>/<controller or run>``: the time series, one panel each, every controller in
   its own colour (see :data:`PANELS`).
+* ``/plots/tasks/<run>/<controller>/<task>/<component>/{desired,achieved}`` and
+  ``/plots/task_tracking/<controller>/<task>/<run>``: the per-task series of a controller that
+  declared tasks (the whole-body controller), in a tab "Tasks" (:mod:`wbc.viz.task_views`).
 * ``/legend``: a Markdown text: colours, arrow scale, where the series come from.
 
 Everything that changes with time is sent column-wise (``rr.send_columns``) on the timeline
@@ -57,6 +60,7 @@ from wbc.viz.series import (
     load_recording,
     task_vectors,
 )
+from wbc.viz.task_views import log_task_plots, task_tab
 from wbc.viz.urdf_visuals import Visual, finite_points, link_order, parse_urdf_visuals, world_points
 
 __all__ = ["ReplayResult", "build_blueprint", "default_rrd_path", "write_rrd"]
@@ -318,6 +322,7 @@ def write_rrd(
                 rr, rec, run, rs, series, visuals, offsets[run.name], scale, size, entity_paths, meshes
             )
         _log_plots(rr, rec, series, entity_paths)
+        log_task_plots(rr, rec, series, entity_paths)
         rec.log(
             "/legend",
             rr.TextDocument(
@@ -701,6 +706,9 @@ def build_blueprint(series: Series, scene: tuple[np.ndarray, np.ndarray] | None 
         if any(s.cone_violation is not None for s in series.controllers):
             views.append(ts("cone_violation"))
         tabs.append(rrb.Grid(*views, grid_columns=2, name="Contact forces"))
+    task_views = task_tab(series)
+    if task_views is not None:
+        tabs.append(task_views)
     left = rrb.Vertical(
         rrb.Spatial3DView(
             origin="/world",

@@ -11,6 +11,9 @@ series that ``wbc replay`` shows, in the same colours (:data:`wbc.viz.series.CON
         qp_iterations.png  solve_time.png  momentum.png  ee_path.png
         contact_forces.png   (only when the runs have contacts)
         contact_motion.png   (only when the plant's contacts can slip and lift: MuJoCo)
+        tasks.png            (only when a controller recorded per-task series: wholebody)
+
+and, with per-task series, a table of each task's errors (:mod:`wbc.viz.task_views`).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from wbc.viz.series import (
     line_width,
     load_recording,
 )
+from wbc.viz.task_views import TASKS_IMAGE, write_task_plot
 
 __all__ = [
     "CONTACT_IMAGE",
@@ -438,6 +442,9 @@ def _write_images(directory: pathlib.Path, series: Series) -> dict[str, pathlib.
         if any(cs.slip is not None for cs in series.contacts):
             out[MOTION_IMAGE[0]] = directory / f"{MOTION_IMAGE[0]}.png"
             _motion_plot(out[MOTION_IMAGE[0]], series)
+        if series.tasks:
+            out[TASKS_IMAGE[0]] = directory / f"{TASKS_IMAGE[0]}.png"
+            write_task_plot(out[TASKS_IMAGE[0]], series)
     return out
 
 
@@ -508,6 +515,8 @@ def write_report(
     names = [f"{n}.png" for n in IMAGES] + ["metrics.csv", "report.md"]
     if series.contacts:
         names.append(f"{CONTACT_IMAGE[0]}.png")
+    if series.tasks:
+        names.append(f"{TASKS_IMAGE[0]}.png")
     inputs = [recording.path]
     created = False
     if out_dir is None:
@@ -596,6 +605,49 @@ def _undo(moved: Sequence[pathlib.Path], created: pathlib.Path | None) -> None:
         shutil.rmtree(created, ignore_errors=True)
 
 
+def _task_table(series: Series) -> list[str]:
+    """The report's per-task table: per run and task, ‖achieved − desired‖ (RMS, max) and the
+    tracking error (RMS, final), from the recorded series."""
+
+    def rms(a: np.ndarray) -> float:
+        return _nan(lambda x: math.sqrt(float(np.mean(x * x))), a)
+
+    def last(a: np.ndarray) -> float:
+        fin = a[np.isfinite(a)]
+        return float(fin[-1]) if fin.size else math.nan
+
+    head = (
+        "| run | controller | task | type | level | ‖achieved − desired‖ RMS | max | unit "
+        "| tracking RMS | final | unit |"
+    )
+    lines = [
+        "## Tasks",
+        "",
+        "Per task of the controller that recorded them, in every run (in a run another "
+        "controller drives: what this one would have commanded there).",
+        "",
+        head,
+        "|---|---|---|---|---:|---:|---:|---|---:|---:|---|",
+    ]
+    for tt in series.tasks:
+        err = np.linalg.norm(tt.achieved - tt.desired, axis=1)
+        cells = [
+            tt.label,
+            tt.controller,
+            tt.task,
+            tt.type,
+            str(tt.level),
+            _fmt(rms(err), "{:.4g}"),
+            _fmt(_nan(np.max, err), "{:.4g}"),
+            tt.unit or "-",
+            _fmt(rms(tt.tracking_error), "{:.4g}"),
+            _fmt(last(tt.tracking_error), "{:.4g}"),
+            tt.tracking_unit or "-",
+        ]
+        lines.append("| " + " | ".join(_md_escape(c) for c in cells) + " |")
+    return [*lines, ""]
+
+
 def _markdown(
     recording: Any, series: Series, metrics: list[dict[str, Any]], images: dict[str, pathlib.Path]
 ) -> str:
@@ -635,11 +687,14 @@ def _markdown(
         _markdown_table(metrics),
         "",
     ]
+    if series.tasks:
+        lines += _task_table(series)
     lines += ["## Plots", ""]
     for key, path in images.items():
         caption = IMAGES.get(key) or {
             CONTACT_IMAGE[0]: CONTACT_IMAGE[1],
             MOTION_IMAGE[0]: MOTION_IMAGE[1],
+            TASKS_IMAGE[0]: TASKS_IMAGE[1],
         }.get(key, "")
         lines += [f"### {key.replace('_', ' ')}", "", caption, "", f"![{key}]({path.name})", ""]
     lines += [

@@ -3,9 +3,11 @@
 :func:`extract_series` reads a recording (:func:`wbc.logs.reader.read_recording`) once into a
 :class:`Series`: per run, what the driving controller did (:class:`RunSeries`), per controller the
 outputs it computed at every step (:class:`ControllerSeries`), per contact the forces
-(:class:`ContactSeries`). :mod:`wbc.viz.replay` logs these to Rerun and :mod:`wbc.viz.report`
-plots them with matplotlib, both in the colours defined here (:data:`CONTROLLER_COLORS`), so the two
-views of one recording always agree.
+(:class:`ContactSeries`), per task of a controller with declared tasks (the whole-body controller)
+its desired and achieved values and tracking error along each run (:class:`TaskTrace`).
+:mod:`wbc.viz.replay` logs these to Rerun and :mod:`wbc.viz.report` plots them with matplotlib,
+both in the colours defined here (:data:`CONTROLLER_COLORS`), so the two views of one recording
+always agree.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ __all__ = [
     "Series",
     "TARGET_COLOR",
     "TIMELINE",
+    "TaskTrace",
     "contact_components",
     "contact_names",
     "controller_color",
@@ -38,6 +41,7 @@ __all__ = [
     "joint_label",
     "line_width",
     "load_recording",
+    "task_color",
     "task_vectors",
 ]
 
@@ -54,6 +58,27 @@ CONTROLLER_COLORS: dict[str, tuple[int, int, int]] = {
 # Further names get the rest of the palette, in order of first appearance.
 _EXTRA_COLORS = [(204, 121, 167), (213, 94, 0), (86, 180, 233), (240, 228, 66), (0, 0, 0)]
 _extra_assigned: dict[str, tuple[int, int, int]] = {}
+
+#: Colours of a task's components (x, y, z, … or joints), in order, repeated beyond eight.
+TASK_COMPONENT_COLORS = [
+    (213, 94, 0),
+    (0, 114, 178),
+    (0, 158, 115),
+    (204, 121, 167),
+    (230, 159, 0),
+    (86, 180, 233),
+    (120, 120, 120),
+    (0, 0, 0),
+]
+
+
+def task_color(component: int, desired: bool = False) -> tuple[int, int, int]:
+    """The colour of a task's component ``component``; its desired series is a light tint of it."""
+    c = TASK_COMPONENT_COLORS[component % len(TASK_COMPONENT_COLORS)]
+    if not desired:
+        return c
+    return (c[0] + (255 - c[0]) * 3 // 5, c[1] + (255 - c[1]) * 3 // 5, c[2] + (255 - c[2]) * 3 // 5)
+
 
 DESIRED_FORCE_COLOR = (200, 200, 200)
 """Arrows of the desired force: light grey (the produced force is in the controller colour)."""
@@ -97,6 +122,8 @@ PANELS: dict[str, tuple[str, str]] = {
     "cone_violation": ("friction-cone violation of the controller's λ", "N"),
     "contact_slip": ("contact frame slip (horizontal distance from its start)", "m"),
     "contact_lift": ("contact frame height above the floor (lift-off > 0)", "m"),
+    "task": ("task: desired (light) and achieved", "-"),
+    "task_tracking": ("task tracking error (distance from its target)", "-"),
 }
 
 
@@ -189,6 +216,44 @@ def contact_components(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass
+class TaskTrace(_DrivenRun):
+    """One task of ``controller`` along run ``run`` (recorded per task: ``run/<run>/tasks/…``).
+
+    ``desired`` and ``achieved`` are (N, dim) in the task's ``units`` per component (force tasks
+    N or N·m; motion tasks their acceleration, m/s² or rad/s²); ``tracking_error`` (N,) is its
+    distance from its target in ``tracking_unit`` (NaN: no target). ``closed_loop``: the
+    controller drives this run."""
+
+    run: str
+    driver: str
+    controller: str
+    task: str
+    kind: str
+    type: str
+    level: int
+    components: tuple[str, ...]
+    units: tuple[str, ...]
+    tracking_unit: str
+    time: np.ndarray
+    desired: np.ndarray
+    achieved: np.ndarray
+    tracking_error: np.ndarray
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.driver == self.controller
+
+    @property
+    def unit(self) -> str:
+        """The units of its components, each named once (``"N"``, ``"N, N m"``, ``"m/s^2"``)."""
+        return ", ".join(dict.fromkeys(u for u in self.units if u))
+
+    @property
+    def has_target(self) -> bool:
+        return bool(self.tracking_unit) and bool(np.isfinite(self.tracking_error).any())
+
+
+@dataclass
 class Series:
     """Everything the views plot, from one recording: per run, per controller and per contact."""
 
@@ -198,6 +263,7 @@ class Series:
     force_axes: list[int | None]  # task force column -> world axis 0..2 (None: not linear)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     contacts: list[ContactSeries] = field(default_factory=list)  # per run, per contact
+    tasks: list[TaskTrace] = field(default_factory=list)  # per run, per controller, per task
 
 
 def _driver_of(run: Any) -> str:
@@ -377,6 +443,29 @@ def extract_series(recording: Any) -> Series:
             )
     k = max((s.tau.shape[1] for s in ctrl_series), default=0)
     m = max((r.force_desired.shape[1] for r in run_series), default=0)
+    tasks: list[TaskTrace] = []
+    for run, rs in zip(runs, run_series, strict=True):
+        for ctrl, channels in (getattr(run, "tasks", None) or {}).items():
+            for tc in channels:
+                ts = run.task_series(tc.name, ctrl)
+                tasks.append(
+                    TaskTrace(
+                        run=run.name,
+                        driver=rs.driver,
+                        controller=ctrl,
+                        task=tc.name,
+                        kind=tc.kind,
+                        type=tc.type,
+                        level=tc.level,
+                        components=tc.components,
+                        units=tc.units,
+                        tracking_unit=tc.tracking_unit,
+                        time=rs.time,
+                        desired=np.asarray(ts["desired"], dtype=np.float64),
+                        achieved=np.asarray(ts["achieved"], dtype=np.float64),
+                        tracking_error=np.asarray(ts["tracking_error"], dtype=np.float64),
+                    )
+                )
     return Series(
         controllers=ctrl_series,
         runs=run_series,
@@ -384,6 +473,7 @@ def extract_series(recording: Any) -> Series:
         force_axes=force_axes(md, m),
         metadata=dict(md),
         contacts=contacts,
+        tasks=tasks,
     )
 
 
