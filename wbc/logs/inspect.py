@@ -2,7 +2,8 @@
 
 Shows whether the file is complete (finalized) or was recovered from a killed writer, the
 channels (topic, schema, encodings, message count, time range), the runs and their
-controllers (and contacts, when a run has them), and the metadata records (long values
+controllers (and contacts, per-task series and checked joint limits, when a run has them), and
+the metadata records (long values
 shortened).
 """
 
@@ -71,6 +72,32 @@ def _contacts_line(md: dict[str, str] | None) -> str:
     )
 
 
+def _tasks_line(md: dict[str, str]) -> str:
+    """``name (kind, dim rows)`` per task of a ``run/<run>/tasks/<controller>`` record."""
+    import json
+
+    try:
+        parts = [f"{it['name']} ({it['kind']}, {int(it['dim'])} rows)" for it in json.loads(md["tasks"])]
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError):
+        return f"(malformed record: {_short(md.get('tasks', ''))})"
+    return ", ".join(parts) + "; in ControllerStep.task_desired, task_achieved, task_tracking_error"
+
+
+def _limits_line(md: dict[str, str]) -> str:
+    """How many joints the plant checks, from a ``run/<run>/joint_limits`` record."""
+    import json
+
+    try:
+        npos, nvel = len(json.loads(md["position"])), len(json.loads(md.get("velocity", "[]")))
+    except (ValueError, TypeError, KeyError, RecursionError):
+        return f"(malformed record: {_short(md.get('position', ''))})"
+    return (
+        f"{npos} position and {nvel} velocity limits checked (tolerance "
+        f"{md.get('position_tolerance', '?')}, {md.get('velocity_tolerance', '?')}); violations in "
+        "PlantState.joint_limit_violations, joint_limit_excess, velocity_limit_*"
+    )
+
+
 def format_index(idx: RecordingIndex) -> str:
     lines: list[str] = []
     lines.append(f"file:      {idx.path}  ({_fmt_bytes(idx.file_size)})")
@@ -133,6 +160,11 @@ def format_index(idx: RecordingIndex) -> str:
         contacts = _contacts_line(idx.metadata.get(f"run/{run}/contacts"))
         if contacts:
             lines.append(f"    contacts: {contacts}")
+        for name, md in idx.metadata.items():
+            if name.startswith(f"run/{run}/tasks/") and name.count("/") == 3:
+                lines.append(f"    tasks of {name.rsplit('/', 1)[1]}: {_tasks_line(md)}")
+        if f"run/{run}/joint_limits" in idx.metadata:
+            lines.append(f"    joint limits: {_limits_line(idx.metadata[f'run/{run}/joint_limits'])}")
 
     # channels
     lines.append("")
