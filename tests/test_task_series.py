@@ -513,3 +513,25 @@ def test_replay_and_report_of_a_recording_written_before_the_task_series(tmp_pat
     assert not [p for p in res.entity_paths if p.startswith(("/plots/tasks", "/plots/task_tracking"))]
     report = write_report(path, tmp_path / "report")
     assert "tasks" not in report.images and "## Tasks" not in report.markdown.read_text()
+
+
+def test_the_monitor_counts_beyond_the_tolerance_and_skips_unlimited_joints():
+    """fixed_arm: a joint at its limit plus half the tolerance is not counted (its excess is), at
+    twice the tolerance it is; velocities alike; a free-flyer root adds no checked joint."""
+    import wbc
+    from wbc.sim.joint_limits import JointLimitMonitor
+
+    arm = wbc.load_robot("fixed_arm")
+    mon = JointLimitMonitor(arm.model)
+    assert mon.position_joints == mon.velocity_joints == tuple(f"joint{i}" for i in range(1, 8))
+    q, v = arm.neutral(), np.zeros(arm.nv)
+    assert tuple(mon.check(q, v)) == (0, 0.0, 0, 0.0)
+    q[3] = mon.upper[3] + 0.5 * POSITION_TOLERANCE
+    q[5] = mon.lower[5] - 2.0 * POSITION_TOLERANCE
+    v[1] = -(mon.velocity[1] + 0.25)
+    v[2] = mon.velocity[2] + 0.5 * VELOCITY_TOLERANCE
+    got = mon.check(q, v)
+    assert got.position_count == 1 and got.position_excess == pytest.approx(2.0 * POSITION_TOLERANCE)
+    assert got.velocity_count == 1 and got.velocity_excess == pytest.approx(0.25)
+    floating = wbc.load_robot("space_arm")
+    assert len(JointLimitMonitor(floating.model).position_joints) == floating.nv - 6

@@ -1,9 +1,10 @@
 """What the simulator hands the recorder at every step, and the topic names and schemas of a recording.
 
 :class:`PlantSample`, :class:`ControllerSample` and :class:`LinkPose`/:class:`LinkPoses` are plain
-dataclasses, so the simulation (:mod:`wbc.sim.run`) fills them without knowing the wire format; the
-topic functions and schema names are the file layout that :mod:`wbc.logs.reader` reads back
-(``docs/recording.md`` describes it for someone without wbc).
+dataclasses, so the simulation (:mod:`wbc.sim.run`) fills them without knowing the wire format;
+:class:`TaskInfo` and :class:`JointLimitInfo` declare, when a run begins, a controller's tasks and the
+joint limits its plant checks. The topic functions and schema names are the file layout that
+:mod:`wbc.logs.reader` reads back (``docs/recording.md`` describes it for someone without wbc).
 """
 
 from __future__ import annotations

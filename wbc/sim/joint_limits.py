@@ -17,7 +17,7 @@ inside), far below any excess that matters mechanically.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,8 +34,7 @@ VELOCITY_TOLERANCE = 1e-6
 """A speed counts as above its limit beyond this, rad/s or m/s."""
 
 
-@dataclass(frozen=True, slots=True)
-class LimitViolations:
+class LimitViolations(NamedTuple):
     """The limit violations of one state.
 
     Attributes:
@@ -86,26 +85,37 @@ class JointLimitMonitor:
                 vnames.append(model.names[jid])
         self.position_joints: tuple[str, ...] = tuple(pnames)
         self.velocity_joints: tuple[str, ...] = tuple(vnames)
-        self._iq = np.array(iq, dtype=int)
         self.lower = np.array(lo, dtype=float)
         self.upper = np.array(hi, dtype=float)
-        self._iv = np.array(iv, dtype=int)
         self.velocity = np.array(vmax, dtype=float)
         self.position_tolerance = float(position_tolerance)
         self.velocity_tolerance = float(velocity_tolerance)
+        # (index, lower, upper) and (index, limit) as Python numbers: a loop over a few joints in
+        # plain floats is several times faster than the numpy expression at every step
+        self._pos = list(zip(iq, lo, hi, strict=True))
+        self._vel = list(zip(iv, vmax, strict=True))
 
     def check(self, q: np.ndarray, v: np.ndarray) -> LimitViolations:
         """The violations of the state (q, v) (Pinocchio order)."""
         pc, pe, vc, ve = 0, 0.0, 0, 0.0
-        if self._iq.size:
-            x = q[self._iq]
-            excess = np.maximum(x - self.upper, self.lower - x)
-            pc = int(np.count_nonzero(excess > self.position_tolerance))
-            pe = max(0.0, float(excess.max()))
-        if self._iv.size:
-            excess = np.abs(v[self._iv]) - self.velocity
-            vc = int(np.count_nonzero(excess > self.velocity_tolerance))
-            ve = max(0.0, float(excess.max()))
+        tol = self.position_tolerance
+        if self._pos:
+            x = q.tolist()
+            for i, lo, hi in self._pos:
+                e = x[i] - hi if x[i] > hi else lo - x[i]
+                if e > pe:
+                    pe = e
+                if e > tol:
+                    pc += 1
+        tol = self.velocity_tolerance
+        if self._vel:
+            y = v.tolist()
+            for i, vm in self._vel:
+                e = abs(y[i]) - vm
+                if e > ve:
+                    ve = e
+                if e > tol:
+                    vc += 1
         return LimitViolations(pc, pe, vc, ve)
 
     def info(self):

@@ -5,6 +5,8 @@ With ``[[contacts]]`` the plant is :class:`wbc.sim.contact_plant.ContactPlant` (
 constrained dynamics, rigid contacts anchored where the contact frames are at the start, Baumgarte
 stabilisation), the controllers are the contact-aware ones of :mod:`wbc.control.contact_controllers`,
 and the run records the simulator's contact forces and those each controller's torques would cause.
+Every run records the plant's joint-limit violations (:mod:`wbc.sim.joint_limits`) and, with the
+whole-body controller, its per-task series (:mod:`wbc.sim.task_series`).
 """
 
 from __future__ import annotations
