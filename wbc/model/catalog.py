@@ -37,7 +37,8 @@ import pinocchio as pin
 
 from wbc.data import data_dir
 from wbc.exceptions import ModelError, UnknownJointError, UnknownRobotError
-from wbc.model.robot import Robot, _build_model
+from wbc.model.model_checks import build_model
+from wbc.model.robot import Robot
 
 ROBOTS_DIR: Path = data_dir("robots")
 """Folder holding the shipped URDF files."""
@@ -414,7 +415,7 @@ def _load_model(spec: RobotSpec) -> pin.Model:
         text = spec.urdf.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ModelError(f"cannot read URDF of robot {spec.name!r}: {exc}") from exc
-    return _build_model(text, str(spec.urdf), spec.free_flyer)
+    return build_model(text, str(spec.urdf), spec.free_flyer)
 
 
 def robot_summary(name: str) -> dict:

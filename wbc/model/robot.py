@@ -10,11 +10,8 @@ prismatic root (the paper's two-mass example) or a passive joint in the middle o
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import os
-import sys
-import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -28,9 +25,10 @@ from wbc.exceptions import (
     InvalidInputError,
     ModelError,
     ModelWarning,
-    UnknownFrameError,
     UnknownJointError,
 )
+from wbc.model.frames import frame_choices, resolve_frame
+from wbc.model.model_checks import build_model, check_model
 from wbc.model.state_cache import StateCache
 from wbc.model.urdf_checks import check_urdf_file, check_urdf_text
 from wbc.util.validation import as_vector, short_repr
@@ -126,7 +124,7 @@ class Robot:
                 QP), unless limits were set first. The mappings need no limits.
             allow_invalid_inertia: load the model even when a body's rotational inertia is not a
                 rigid body's (a negative principal moment, or one larger than the sum of the other
-                two, beyond rounding: :func:`inertia_problem`); a :class:`ModelWarning` names each
+                two, beyond rounding: :func:`wbc.model.model_checks.inertia_problem`); a :class:`ModelWarning` names each
                 such body. By default that is a :class:`ModelError`.
 
         Raises:
@@ -148,7 +146,7 @@ class Robot:
             raise ModelError(f"cannot read URDF file {str(path)!r}: {exc}") from exc
         check_urdf_text(text, str(path))  # what would crash or mislead Pinocchio's parser
         unactuated = _joint_names(unactuated)
-        model = _build_model(text, str(path), free_flyer)
+        model = build_model(text, str(path), free_flyer)
         if not gravity:
             model.gravity.linear[:] = 0.0
         if free_flyer:
@@ -205,7 +203,7 @@ class Robot:
         if not isinstance(model, pin.Model):
             raise InvalidInputError(f"model must be a pinocchio.Model, got {type(model).__name__}")
         unactuated = _joint_names(unactuated)
-        _check_model(model, bool(allow_invalid_inertia))
+        check_model(model, bool(allow_invalid_inertia))
         moving = [model.names[j] for j in range(1, model.njoints) if model.nvs[j] > 0]
         seen: set[str] = set()
         for name in unactuated:
@@ -397,7 +395,7 @@ class Robot:
 
     # ------------------------------------------------------------------ lookups and states
     def frame_id(self, name: str) -> int:
-        """Index of the frame ``name`` (see :func:`resolve_frame` for shared names).
+        """Index of the frame ``name`` (see :func:`wbc.model.frames.resolve_frame` for shared names).
 
         A name shared by a link and a joint (ANYmal C's ``LF_HAA``) is the link's ``BODY``
         frame; ``"joint:LF_HAA"`` (or ``body:``, ``fixed_joint:``, ``op_frame:``, ``sensor:``)
@@ -475,81 +473,6 @@ class Robot:
         return tau
 
 
-FRAME_TYPES: dict[str, pin.FrameType] = {
-    "body": pin.FrameType.BODY,
-    "joint": pin.FrameType.JOINT,
-    "fixed_joint": pin.FrameType.FIXED_JOINT,
-    "op_frame": pin.FrameType.OP_FRAME,
-    "sensor": pin.FrameType.SENSOR,
-}
-"""The ``type:`` prefixes of a frame name and the Pinocchio frame types they select, in the order
-of preference used when a name is shared by frames of several types (a link's ``BODY`` frame
-first: a force acts on a body)."""
-
-
-def resolve_frame(model: pin.Model, name: str) -> int:
-    """Index of the frame ``name`` in ``model``.
-
-    URDF links and joints live in separate namespaces, so one name can be both (ANYmal C's link
-    and joint ``LF_HAA``, Z1's ``gripperStator``); Pinocchio then has several frames of that name
-    and needs their type. The rule: a name that is the name of exactly one frame is that frame; a
-    name shared by frames of several types is the first of them in :data:`FRAME_TYPES` order —
-    the link's ``BODY`` frame when the link exists. ``"TYPE:NAME"`` with ``TYPE`` a key of
-    :data:`FRAME_TYPES` (``"joint:LF_HAA"``) asks for the frame of that type. A frame whose own
-    name contains a colon is found by its full name first.
-
-    Raises:
-        UnknownFrameError: no frame of that name (and type); the message lists the valid names.
-    """
-    if not isinstance(name, str):
-        raise UnknownFrameError(str(name), frame_choices(model))
-    matches = [i for i, f in enumerate(model.frames) if f.name == name]
-    if not matches and ":" in name:
-        prefix, base = name.split(":", 1)
-        kind = FRAME_TYPES.get(prefix)
-        if kind is not None:
-            typed = [i for i, f in enumerate(model.frames) if f.name == base and f.type == kind]
-            if typed:
-                return typed[0]
-            kinds = [
-                k for k, v in FRAME_TYPES.items() if any(f.name == base and f.type == v for f in model.frames)
-            ]
-            spelled = " or ".join(repr(f"{k}:{base}") for k in kinds)
-            note = (
-                f"{base!r} is a {' and a '.join(kinds)} frame, not a {prefix} frame: write {spelled}"
-                if kinds
-                else f"no {prefix} frame named {base!r}"
-            )
-            raise UnknownFrameError(name, frame_choices(model), note)
-    if not matches:
-        raise UnknownFrameError(name, frame_choices(model))
-    if len(matches) == 1:
-        return matches[0]
-    order = list(FRAME_TYPES.values())
-    return min(
-        matches, key=lambda i: order.index(model.frames[i].type) if model.frames[i].type in order else 99
-    )
-
-
-def frame_choices(model: pin.Model) -> list[str]:
-    """Every frame name once, in model order, followed by the typed spellings (``"joint:X"``,
-    ``"body:X"``) of the names shared by frames of several types."""
-    counts = collections.Counter(f.name for f in model.frames)
-    unique = list(counts)
-    shared = {n for n, count in counts.items() if count > 1}
-    rank = {kind: i for i, kind in enumerate(FRAME_TYPES.values())}
-    typed = [
-        f"{_type_name(f.type)}:{f.name}"
-        for f in sorted(model.frames, key=lambda f: rank.get(f.type, len(rank)))
-        if f.name in shared
-    ]
-    return unique + typed
-
-
-def _type_name(kind: pin.FrameType) -> str:
-    return next((k for k, v in FRAME_TYPES.items() if v == kind), str(kind))
-
-
 def parse_torque_limits(limits, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Turn a symmetric k-vector or a ``(lower, upper)`` pair into checked (lower, upper) arrays."""
     if isinstance(limits, (str, bytes)) or limits is None:
@@ -584,171 +507,6 @@ def parse_torque_limits(limits, k: int) -> tuple[np.ndarray, np.ndarray]:
             f"violated at actuated indices {bad}"
         )
     return lower, upper
-
-
-def _build_model(text: str, source: str, free_flyer: bool) -> pin.Model:
-    if "<robot" not in text:
-        raise ModelError(f"{source!r} is not a URDF file (no <robot> element)")
-    # urdfdom reports what is wrong on the process's stderr (file descriptor 2), and on some
-    # errors (an unparsable <inertial>) still returns a model without that element: capture its
-    # messages, put them in the error, and treat any reported error as fatal.
-    with _native_stderr() as captured:
-        try:
-            if free_flyer:
-                model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
-            else:
-                model = pin.buildModelFromXML(text)
-            exc: Exception | None = None
-        except (ValueError, RuntimeError) as e:
-            model, exc = None, e
-    errors = [
-        line.split(":", 1)[1].strip()
-        for line in captured.lines()
-        if line.startswith("Error:") and ":" in line
-    ]
-    if exc is not None or errors:
-        detail = " ".join(("; ".join(dict.fromkeys(errors)) or str(exc)).split())
-        raise ModelError(f"cannot parse URDF {source!r}: {detail}") from exc
-    return model
-
-
-class _Captured:
-    def __init__(self) -> None:
-        self.text = ""
-
-    def lines(self) -> list[str]:
-        return [line.strip() for line in self.text.splitlines() if line.strip()]
-
-
-@contextlib.contextmanager
-def _native_stderr():
-    """Capture what native code writes to file descriptor 2 (restored afterwards)."""
-    captured = _Captured()
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError, AttributeError):  # no usable fd 2: nothing to capture
-        yield captured
-        return
-    try:
-        with tempfile.TemporaryFile(mode="w+b") as tmp:
-            os.dup2(tmp.fileno(), 2)
-            try:
-                yield captured
-            finally:
-                os.dup2(saved, 2)
-                tmp.seek(0)
-                captured.text = tmp.read().decode("utf-8", "replace")
-    finally:
-        os.close(saved)
-    # pass through anything that is not a parser error (warnings, debug output)
-    rest = [
-        line
-        for line in captured.text.splitlines(keepends=True)
-        if line.strip() and not line.startswith("Error:") and not line.lstrip().startswith("at line")
-    ]
-    if rest:
-        sys.stderr.write("".join(rest))
-
-
-INERTIA_RTOL = 1e-9
-"""Relative tolerance of the inertia checks, on the scale of the body's own inertia (see
-:func:`inertia_problem`)."""
-
-
-def inertia_problem(rotational: np.ndarray, mass: float, lever: np.ndarray) -> str:
-    """Why a body's rotational inertia (kg·m², about its centre of mass) is not a rigid body's, or "".
-
-    A rigid body's principal moments are >= 0 and each at most the sum of the other two (the
-    triangle inequality of the second moments of a mass distribution). The checks tolerate rounding
-    relative to the body's own inertia scale, max(|principal moment|) + m |c|² with c its centre
-    of mass in the joint frame: Pinocchio merges the links of a joint by the parallel-axis theorem,
-    so a body that is a point mass at distance |c| comes out with moments of order
-    eps · m |c|² of either sign (iCub: −5.4e-20 kg·m² at m |c|² = 4.9e-4 kg·m²).
-    """
-    rot = np.asarray(rotational, dtype=float)
-    eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
-    scale = float(np.abs(eig).max()) + abs(mass) * float(np.dot(lever, lever))
-    tol = INERTIA_RTOL * scale
-    if eig[0] < -tol:
-        return (
-            f"principal moments {_fmt_moments(eig)} kg·m² include a negative one (must be >= 0, "
-            f"tolerance {tol:.2g})"
-        )
-    if eig[0] + eig[1] < eig[2] * (1 - 1e-6) - tol:
-        return (
-            f"principal moments {_fmt_moments(eig)} kg·m²: the largest exceeds the sum of the other two "
-            f"(no mass distribution has that; tolerance {tol:.2g})"
-        )
-    return ""
-
-
-def _fmt_moments(eig: np.ndarray) -> str:
-    return "[" + ", ".join(f"{x:.4g}" for x in eig) + "]"
-
-
-def _check_model(model: pin.Model, allow_invalid_inertia: bool = False) -> None:
-    if model.nv == 0:
-        raise ModelError("the model has no moving joint")
-    data = model.createData()
-    if not model.check(data):
-        raise ModelError(
-            "the model fails pinocchio's Model.check (joints must be added in depth-first order)"
-        )
-    for j in range(1, model.njoints):
-        if model.nvs[j] == 0:
-            continue
-        mass = model.inertias[j].mass
-        if not np.isfinite(mass) or mass < 0:
-            raise ModelError(
-                f"body of joint {model.names[j]!r} has invalid mass {mass} kg; masses must be >= 0"
-            )
-    bad = []
-    for j in range(1, model.njoints):
-        inertia = model.inertias[j]
-        rot = np.asarray(inertia.inertia, dtype=float)
-        lever = np.asarray(inertia.lever, dtype=float)
-        if not (np.isfinite(rot).all() and np.isfinite(lever).all()):
-            raise ModelError(f"body of joint {model.names[j]!r} has a non-finite inertia or centre of mass")
-        problem = inertia_problem(rot, float(inertia.mass), lever)
-        if problem:
-            bad.append(f"body of joint {model.names[j]!r}: {problem}")
-    if bad and not allow_invalid_inertia:
-        raise ModelError(
-            f"{len(bad)} bod{'y has' if len(bad) == 1 else 'ies have'} a rotational inertia that no "
-            f"rigid body has: {'; '.join(bad)}. Fix the <inertia> of those links, or pass "
-            "allow_invalid_inertia=True (in a scenario, allow_invalid_inertia = true) to "
-            "use the model anyway"
-        )
-    for message in bad:
-        warnings.warn(ModelWarning(f"{message}; used anyway (allow_invalid_inertia=True)"), stacklevel=4)
-    for j in range(1, model.njoints):
-        # each moving joint must carry mass somewhere in its subtree or the inertia is singular
-        sub = model.subtrees[j]
-        if model.nvs[j] > 0 and sum(model.inertias[i].mass for i in sub) <= 0:
-            raise ModelError(
-                f"joint {model.names[j]!r} moves no mass (total mass of its subtree is 0 kg): the "
-                "joint-space inertia matrix would be singular; give its links positive masses"
-            )
-    # a joint may move mass and still no inertia (a revolute joint turning a point mass on its
-    # axis): check the joint-space inertia at the neutral configuration
-    mass_matrix = pin.crba(model, data, pin.neutral(model))
-    mass_matrix = np.triu(mass_matrix) + np.triu(mass_matrix, 1).T
-    try:
-        np.linalg.cholesky(mass_matrix)
-    except np.linalg.LinAlgError:
-        w, vecs = np.linalg.eigh(mass_matrix)
-        dof = int(np.argmax(np.abs(vecs[:, 0])))
-        joint = next(
-            model.names[j]
-            for j in range(1, model.njoints)
-            if model.idx_vs[j] <= dof < model.idx_vs[j] + model.nvs[j]
-        )
-        raise ModelError(
-            f"the joint-space inertia matrix is singular at the neutral configuration (smallest "
-            f"eigenvalue {w[0]:.3g}): joint {joint!r} moves no mass or rotational inertia; give the "
-            "links it moves a positive mass and rotational inertia"
-        ) from None
 
 
 def _joint_names(unactuated) -> tuple[str, ...]:

@@ -24,7 +24,7 @@ class Task:
             by a link and a joint (ANYmal C's ``LF_HAA``) is the link's ``BODY`` frame, where a
             force acts on a body; ``"joint:LF_HAA"`` asks for the joint's frame (prefixes
             ``body:``, ``joint:``, ``fixed_joint:``, ``op_frame:``, ``sensor:``, see
-            :func:`wbc.model.robot.resolve_frame`).
+            :func:`wbc.model.frames.resolve_frame`).
         axes: ``"linear"``, ``"angular"``, ``"full"`` or a tuple of distinct row indices in 0–5.
     """
 
