@@ -15,8 +15,9 @@ from math import isfinite
 import numpy as np
 from scipy.linalg.lapack import dpotrs as _potrs
 
-from wbc.control.mappings import _ideal_exact, generalized_transpose_torques, ideal_from_terms
-from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, _fused
+from wbc._native import _fused
+from wbc.control.mappings import generalized_transpose_torques, ideal_from_gram, ideal_from_terms
+from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms
 from wbc.exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
 from wbc.model.robot import Robot
 from wbc.model.task import Task
@@ -244,7 +245,7 @@ class GeneralizedTransposeController(Controller):
             if isfinite(tau.dot(tau)):
                 tau0 = fast[1]
                 if tau0 is not None:
-                    null = _ideal_exact(terms, fast[0], self._zero_force, tau0)
+                    null = ideal_from_gram(terms, fast[0], self._zero_force, tau0)
                     tau = tau + null if isfinite(null.dot(null)) else None
                 if tau is not None:
                     return self._finish(terms, tau, _clock() - start, "ok", "")
@@ -270,7 +271,7 @@ class IdealController(Controller):
         start = _clock()
         fast = self._fast_inputs(terms, v, force_desired)
         if fast is not None:
-            tau = _ideal_exact(terms, fast[0], force_desired, fast[1])  # as ideal_from_terms
+            tau = ideal_from_gram(terms, fast[0], force_desired, fast[1])  # as ideal_from_terms
             if isfinite(tau.dot(tau)):
                 return self._finish(terms, tau, _clock() - start, "ok", "")
         return Controller.command(self, terms, v, force_desired)

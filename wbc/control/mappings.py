@@ -194,7 +194,7 @@ def ideal_from_terms(
         lg, rc = t._gram
         if lg is None or rc < rcond:
             t.check_rank(rcond)  # raises, with the rank and condition number
-        tau = _ideal_exact(t, lg, force, tau0)
+        tau = ideal_from_gram(t, lg, force, tau0)
     else:
         tau = _ideal(t, force, tau0, damping)
     if not isfinite(float(tau.dot(tau))) and not np.isfinite(tau).all():
@@ -226,14 +226,18 @@ def _finite(value, size: int, what: str) -> np.ndarray:
     return as_vector(value, size, what)
 
 
-def _ideal_exact(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarray | None) -> np.ndarray:
-    """Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀), G = Dᵀ D = Ĵ Y_a (L_G its Cholesky factor).
+def ideal_from_gram(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarray | None) -> np.ndarray:
+    """The ideal torques Γ_a = (Jᵏ)ᵀ F + (Nᵏ)ᵀ Γ₀ (Eq. 24–25) of X of full rank, without checks.
 
-    The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and Dᵀ L_M⁻¹ = Y_aᵀ, so
-    L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
+    Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀), G = Dᵀ D = Ĵ Y_a with ``lg`` its lower Cholesky factor L_G
+    (``t._gram[0]``). The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and
+    Dᵀ L_M⁻¹ = Y_aᵀ, so L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
 
-    One compiled call (:meth:`wbc._fused.FusedCore.ideal`) when the terms come from the compiled
-    core and ``lg`` is its factor of G.
+    The per-step path of the controllers and of :func:`ideal_from_terms`: ``force`` (m; N or N·m)
+    and ``tau0`` (k; N or N·m, or None for zero) are float64 vectors of the right shape, taken as
+    they are (a non-finite result is the caller's to check). One compiled call
+    (:meth:`wbc._fused.FusedCore.ideal`) when the terms come from the compiled core and ``lg`` is
+    its factor of G. Returns Γ_a (k; N or N·m).
     """
     if tau0 is not None and tau0.shape[0] == force.shape[0]:
         # k = m and X has full rank (the exact path): its null space is {0}, so (Nᵏ)ᵀ Γ₀ = 0
@@ -266,7 +270,7 @@ def _ideal(t: TaskTerms, force: np.ndarray, tau0: np.ndarray | None, damping: fl
         y = d @ np.linalg.solve(g + lam2 * np.eye(g.shape[0]), xdd)
     lm = t.actuated_inertia_cholesky  # R = L_M⁻¹
     if tau0 is not None and damping == 0 and d.shape[0] == d.shape[1]:
-        tau0 = None  # D square and invertible: I − P_D = 0, Γ₀ contributes nothing (as _ideal_exact)
+        tau0 = None  # D square and invertible: I − P_D = 0, Γ₀ contributes nothing (as ideal_from_gram)
     if tau0 is not None:
         r_tau0 = linalg.tri_solve(lm, tau0, lower=True)
         if damping == 0:

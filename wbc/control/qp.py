@@ -128,7 +128,7 @@ from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits
-from wbc.control.mappings import _ideal_exact
+from wbc.control.mappings import ideal_from_gram
 from wbc.control.polish import polish_lexicographic, polish_weighted
 from wbc.control.qp_backends import (
     BIG,
@@ -596,7 +596,7 @@ class QPController(QPControllerBase):
             or not tau0.dot(tau0) <= lim.absurd2
         ):
             return None  # (also a non-finite Γ₀: the comparison is False)
-        tau = _ideal_exact(terms, lg, force, tau0)
+        tau = ideal_from_gram(terms, lg, force, tau0)
         fused = terms.__dict__.get("_fused")
         if fused is not None and lim.fused is not None:  # finite and strictly within, compiled
             if not fused.within(tau, lim.fused):

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from wbc.control.mappings import _ideal_exact
+from wbc.control.mappings import ideal_from_gram
 from wbc.dynamics.terms import TaskTerms
 from wbc.util.linalg import trtrs as dtrtrs  # BLAS-backed: one thread for small solves
 
@@ -81,7 +81,7 @@ class ReducedProblem:
         """
         t = self.t
         if not self.damped:
-            tau = _ideal_exact(t, self._lg, force, tau0)
+            tau = ideal_from_gram(t, self._lg, force, tau0)
             if isfinite(tau.dot(tau)) or np.isfinite(tau).all():
                 return tau
         else:
