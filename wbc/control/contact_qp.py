@@ -114,13 +114,17 @@ from numpy.typing import ArrayLike
 
 from wbc.control import solution as _st
 from wbc.control.contact_mappings import force_torques
-from wbc.control.qp_backends import proxsuite_status
+from wbc.control.qp_backends import import_proxsuite, proxsuite_status
 from wbc.control.qp_common import (
     ABSURD_RATIO,
     BACKEND_RATIO,
     QPControllerBase,
     as_vector,
+    check_positive,
+    check_robot_task,
+    checked_proxsuite_settings,
     limit_thresholds,
+    non_finite_message,
     scale_into,
 )
 from wbc.dynamics.contact_terms import (
@@ -359,30 +363,16 @@ class ContactQPController(QPControllerBase):
         shortcut: bool = True,
         **proxsuite_settings,
     ):
-        if not isinstance(robot, Robot):
-            raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
-        if not isinstance(task, Task):
-            raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
-        robot.frame_id(task.frame)
+        check_robot_task(robot, task)
         self.robot, self.task = robot, task
         self.contacts = as_contacts(contacts)
         contact_frame_ids(robot, self.contacts)  # unknown or world-fixed frames raise
         self._limits = None
         if torque_limits is not None:
             self._limits = parse_torque_limits(torque_limits, robot.num_actuated)
-        for name, value in (
-            ("secondary_weight", secondary_weight),
-            ("motion_weight", motion_weight),
-            ("damping", damping),
-            ("rcond", rcond),
-        ):
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float, np.floating))
-                or not np.isfinite(value)
-                or value <= 0
-            ):
-                raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
+        check_positive(
+            secondary_weight=secondary_weight, motion_weight=motion_weight, damping=damping, rcond=rcond
+        )
         self.hold = bool(hold)
         self.secondary_weight = float(secondary_weight)
         self.motion_weight = float(motion_weight)
@@ -390,17 +380,8 @@ class ContactQPController(QPControllerBase):
         self.rcond = float(rcond)
         self.polish = bool(polish)
         self.shortcut = bool(shortcut)
-        import proxsuite
-
-        self._proxqp = proxsuite.proxqp
-        probe = self._proxqp.dense.QP(1, 0, 0, True).settings
-        for key in proxsuite_settings:
-            if key == "initial_guess" or key.startswith("_") or not hasattr(probe, key):
-                valid = sorted(a for a in dir(probe) if not a.startswith("_") and a != "initial_guess")
-                raise InvalidInputError(
-                    f"unknown or managed ProxSuite setting {key!r}; valid settings: {', '.join(valid)}"
-                )
-        self._settings = {**PROXSUITE_DEFAULTS, **proxsuite_settings}
+        self._proxqp = import_proxsuite()
+        self._settings = checked_proxsuite_settings(self._proxqp, proxsuite_settings, PROXSUITE_DEFAULTS)
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         self._cone = (cmat * scale[:, None], lower * scale)
@@ -518,7 +499,7 @@ class ContactQPController(QPControllerBase):
                 force_desired=force.copy(),
                 status=_st.INVALID_INPUT,
                 fallback=True,
-                message=_bad_message([("q", bad_q), ("v", bad_v), ("force", bad_f), ("tau0", bad_t)])
+                message=non_finite_message([("q", bad_q), ("v", bad_v), ("force", bad_f), ("tau0", bad_t)])
                 + "; fallback: zero torques",
             )
         bad = [("v", bad_v), ("force", bad_f), ("tau0", bad_t)]
@@ -549,7 +530,8 @@ class ContactQPController(QPControllerBase):
                 status=_st.INVALID_INPUT,
                 fallback=True,
                 damped=damped,
-                message=_bad_message(bad) + "; fallback torques (non-finite entries taken as 0; module doc)",
+                message=non_finite_message(bad)
+                + "; fallback torques (non-finite entries taken as 0; module doc)",
             )
         lam = ct.contact_forces(ideal)
         cmat, lower_c = self._cone
@@ -969,8 +951,3 @@ def _kkt(H, g, lh, x_free, A, b):
     kkt[k:, :k] = A
     sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b)), rcond=1e-14)
     return sol[:k], sol[k:]
-
-
-def _bad_message(bad) -> str:
-    what = "; ".join(f"{name} is not finite at indices {idx}" for name, idx in bad if idx)
-    return f"invalid input: {what}"

@@ -149,6 +149,10 @@ from wbc.control.qp_common import (
     LazyForce,
     QPControllerBase,
     as_vector,
+    check_positive,
+    check_robot_task,
+    checked_proxsuite_settings,
+    non_finite_message,
     scale_into,
 )
 from wbc.control.qp_problem import ReducedProblem, ScaledQP, scaled_qp
@@ -246,20 +250,14 @@ class QPController(QPControllerBase):
         rcond: float = DEFAULT_RCOND,
         **solver_settings,
     ):
-        if not isinstance(robot, Robot):
-            raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
-        if not isinstance(task, Task):
-            raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
-        robot.frame_id(task.frame)  # UnknownFrameError now rather than at the first step
+        check_robot_task(robot, task)
         self.robot = robot
         self.task = task
         self._km = (robot.num_actuated, task.dim)
         self._limits: tuple[np.ndarray, np.ndarray] | None = None
         if torque_limits is not None:
             self.set_torque_limits(torque_limits)
-        for name, value in (("secondary_weight", secondary_weight), ("damping", damping), ("rcond", rcond)):
-            if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value <= 0:
-                raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
+        check_positive(secondary_weight=secondary_weight, damping=damping, rcond=rcond)
         self.exact_force = bool(exact_force)
         self.secondary_weight = float(secondary_weight)
         self.warm_start = bool(warm_start)
@@ -277,20 +275,13 @@ class QPController(QPControllerBase):
         self._lim: TorqueLimits | None = None
         if solver == NATIVE_SOLVER:
             self._proxqp = import_proxsuite()
-            self._settings = dict(PROXSUITE_DEFAULTS)
-            probe = self._proxqp.dense.QP(1, 0, 0, True).settings
-            for key in solver_settings:
-                if key == "initial_guess":
-                    raise InvalidInputError(
-                        "initial_guess is managed by the controller; pass warm_start=True "
-                        "(ideal torques clipped into the limits) or warm_start=False (cold)"
-                    )
-                if key.startswith("_") or not hasattr(probe, key):
-                    valid = sorted(a for a in dir(probe) if not a.startswith("_"))
-                    raise InvalidInputError(
-                        f"unknown ProxSuite setting {key!r}; valid settings: {', '.join(valid)}"
-                    )
-            self._settings.update(solver_settings)
+            self._settings = checked_proxsuite_settings(
+                self._proxqp,
+                solver_settings,
+                PROXSUITE_DEFAULTS,
+                managed_hint="pass warm_start=True (ideal torques clipped into the limits) "
+                "or warm_start=False (cold)",
+            )
             self._qpsolvers = None
         else:
             self._qpsolvers = import_qpsolvers(solver)
@@ -789,17 +780,17 @@ class QPController(QPControllerBase):
         )
 
     def _invalid(self, start, force, ideal, pb, bad, q_ok: bool) -> Solution:
-        what = "; ".join(f"{name} is not finite at indices {idx}" for name, idx in bad if idx)
+        what = non_finite_message(bad)
         lower, upper = self.torque_lower, self.torque_upper
         tau = scale_into(ideal, lower, upper)
         if q_ok:
             message = (
-                f"invalid input: {what}; fallback: the ideal torques scaled into the limits "
+                f"{what}; fallback: the ideal torques scaled into the limits "
                 "(non-finite force or tau0 entries taken as 0)"
             )
             produced = pb.force(tau)
         else:
-            message = f"invalid input: {what}; fallback: zero torques (no configuration)"
+            message = f"{what}; fallback: zero torques (no configuration)"
             produced = np.full(self.task.dim, np.nan)
         active = self._limit_data(lower, upper).at_limits(tau)
         return Solution(

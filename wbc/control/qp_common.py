@@ -1,6 +1,7 @@
 """What the two QP controllers share (:class:`~wbc.control.qp.QPController` and
 :class:`~wbc.control.contact_qp.ContactQPController`): their base class (torque limits in use,
-pickling without the live backend problem), input vectors checked with the project's errors,
+pickling without the live backend problem), the checks of their constructors' arguments (robot
+and task, positive weights, ProxSuite settings), input vectors checked with the project's errors,
 the tolerance at which a torque counts as at its limit, the uniform scaling of a fallback into
 the limits, and the lazily evaluated force and accelerations of a :class:`~wbc.control.solution.Solution`.
 """
@@ -17,9 +18,18 @@ from scipy.linalg.lapack import dpotrs
 from wbc.control.qp_backends import import_proxsuite
 from wbc.dynamics.terms import TaskTerms
 from wbc.exceptions import InvalidInputError
+from wbc.model.robot import Robot
+from wbc.model.task import Task
 from wbc.util.validation import refuse_complex
 
-__all__ = ["ABSURD_RATIO", "limit_thresholds"]
+__all__ = [
+    "ABSURD_RATIO",
+    "check_positive",
+    "check_robot_task",
+    "limit_thresholds",
+    "non_finite_message",
+    "checked_proxsuite_settings",
+]
 
 NO_LIMITS = np.zeros(0, dtype=np.intp)  # no active limit
 
@@ -67,6 +77,60 @@ class QPControllerBase:
             self._proxqp = import_proxsuite()
 
 
+# ---------------------------------------------------------------------- constructor checks
+def check_robot_task(robot, task) -> None:
+    """A :class:`~wbc.model.robot.Robot` and a :class:`~wbc.model.task.Task` whose frame the robot has.
+
+    Raises:
+        InvalidInputError: not a Robot or not a Task.
+        UnknownFrameError: the task's frame is not in the robot (now rather than at the first step).
+    """
+    if not isinstance(robot, Robot):
+        raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
+    if not isinstance(task, Task):
+        raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
+    robot.frame_id(task.frame)
+
+
+def check_positive(**values) -> None:
+    """Every value a finite real number > 0 (a bool is not a number here).
+
+    Raises:
+        InvalidInputError: naming the first bad argument.
+    """
+    for name, value in values.items():
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float, np.floating))
+            or not np.isfinite(value)
+            or value <= 0
+        ):
+            raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def checked_proxsuite_settings(
+    proxqp, given: dict, defaults: dict, *, managed_hint: str | None = None
+) -> dict:
+    """``defaults`` updated with the ProxSuite ``QP.settings`` attributes in ``given``, each checked.
+
+    ``initial_guess`` is managed by the controllers (the warm start): with ``managed_hint`` it is
+    refused with its own message (the hint says what to pass instead), else it is refused with the
+    unknown names ("unknown or managed").
+
+    Raises:
+        InvalidInputError: an unknown or managed setting; the message lists the valid ones.
+    """
+    probe = proxqp.dense.QP(1, 0, 0, True).settings
+    for key in given:
+        if key == "initial_guess" and managed_hint is not None:
+            raise InvalidInputError(f"initial_guess is managed by the controller; {managed_hint}")
+        if key == "initial_guess" or key.startswith("_") or not hasattr(probe, key):
+            valid = sorted(a for a in dir(probe) if not a.startswith("_") and a != "initial_guess")
+            what = "unknown" if managed_hint is not None else "unknown or managed"
+            raise InvalidInputError(f"{what} ProxSuite setting {key!r}; valid settings: {', '.join(valid)}")
+    return {**defaults, **given}
+
+
 # ---------------------------------------------------------------------- helpers
 def as_vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
     """``value`` as a float vector of length ``size`` and the indices of its non-finite entries.
@@ -92,6 +156,13 @@ def as_vector(value, size: int, what: str) -> tuple[np.ndarray, list[int]]:
     if finite.all():
         return arr, []
     return arr, np.flatnonzero(~finite).tolist()
+
+
+def non_finite_message(bad) -> str:
+    """``"invalid input: q is not finite at indices [...]; ..."`` for the (name, indices) pairs of
+    ``bad`` that have indices."""
+    what = "; ".join(f"{name} is not finite at indices {idx}" for name, idx in bad if idx)
+    return f"invalid input: {what}"
 
 
 def limit_thresholds(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
