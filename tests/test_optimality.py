@@ -4,10 +4,23 @@ optima and on the controllers' own answers."""
 
 from __future__ import annotations
 
+import dataclasses
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import wbc
+from wbc.control.contact_qp import ContactQPController
 from wbc.control.optimality import lexicographic_kkt, qp_kkt
+from wbc.control.qp import QPController
+from wbc.control.solution import ContactSolution, Solution, SolutionBase
+from wbc.model.catalog import robot_spec
+from wbc.model.contacts import Contact
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_contact_terms import FEET, crouched, load_humanoid  # noqa: E402
 
 TOL = 1e-6
 NONE = np.zeros((0, 2)), np.zeros(0)
@@ -61,3 +74,118 @@ def test_lexicographic_second_level_decides_among_the_force_optima():
     # exact: P x = p is a constraint; a point off it fails on the primal residual
     exact = lexicographic_kkt(P, p, H2, g2, lo, hi, np.array([0.2, 0.7]), TOL, exact=True)
     assert not exact.optimal and exact.primal_residual > TOL
+
+
+# ---------------------------------------------------------------- the controllers' answers
+def _perturbed(sol: SolutionBase, rng, size: float) -> SolutionBase:
+    """The same result with torques moved by ``size`` (relative) in a random direction, kept
+    within the limits."""
+    lo, hi = sol._problem.lower, sol._problem.upper
+    step = rng.normal(size=sol.tau.size)
+    step *= size * max(1.0, float(np.abs(sol.tau).max())) / np.abs(step).max()
+    return dataclasses.replace(sol, tau=np.clip(sol.tau + step, lo, hi))
+
+
+@pytest.fixture(scope="module")
+def humanoid_qp():
+    spec = robot_spec("humanoid")
+    robot = wbc.Robot.from_urdf(spec.urdf, free_flyer=spec.free_flyer, unactuated=spec.unactuated)
+    return robot, wbc.Task(spec.end_effector, spec.task_axes)
+
+
+@pytest.mark.parametrize("shortcut", [True, False])
+def test_qp_optima_pass_and_perturbed_torques_fail(humanoid_qp, shortcut):
+    robot, task = humanoid_qp
+    rng = np.random.default_rng(3)
+    ctrl = QPController(robot, task, torque_limits=np.full(robot.num_actuated, 15.0), shortcut=shortcut)
+    bound = 0
+    for i in range(6):
+        q = robot.random_configuration(rng)
+        tau0 = rng.normal(scale=3.0, size=robot.num_actuated) if i % 2 else None
+        sol = ctrl.solve(q, None, rng.normal(scale=200.0, size=task.dim), tau0)
+        assert isinstance(sol, Solution) and sol.success and sol.polished, sol.message
+        check = sol.check()
+        assert check.optimal and sol.is_optimal(), check
+        assert check.limit_violation == 0.0 and sol.limit_violation == 0.0
+        assert check.force_residual == pytest.approx(sol.force_error)
+        bound += sol.active_limits.size > 0
+        moved = _perturbed(sol, rng, 1e-3)
+        if not np.array_equal(moved.tau, sol.tau):
+            assert not moved.is_optimal() and moved.check().reason
+    assert bound >= 3  # the check saw binding limits, not only the ideal torques
+
+
+def test_qp_null_space_perturbation_fails_on_the_secondary_level(humanoid_qp):
+    """Torques moved along the force null space keep the force and the limits; only the
+    secondary level can reject them."""
+    robot, task = humanoid_qp
+    rng = np.random.default_rng(5)
+    ctrl = QPController(robot, task)
+    q = robot.random_configuration(rng)
+    sol = ctrl.solve(q, None, np.array([5.0, -3.0, 2.0]))
+    assert sol.solver_status == "skipped" and sol.is_optimal()
+    t = wbc.compute_terms(robot, q, task)
+    null = np.linalg.svd(t.torque_to_force)[2][task.dim :].T  # orthonormal basis of the null space of X
+    moved = dataclasses.replace(sol, tau=sol.tau + 1e-2 * null @ rng.normal(size=null.shape[1]))
+    check = moved.check()
+    assert not check.optimal and "secondary" in check.reason and "primary" not in check.reason
+
+
+def test_qp_unpolished_and_fallback_results_are_checked_honestly(humanoid_qp):
+    robot, task = humanoid_qp
+    rng = np.random.default_rng(2)
+    q = robot.random_configuration(rng)
+    force = rng.normal(size=3) * 10.0
+    exact = QPController(robot, task, exact_force=True)
+    assert exact.solve(q, None, force).is_optimal()
+    infeasible = exact.solve(q, None, force / np.linalg.norm(force) * 1e5)
+    assert infeasible.status == "infeasible" and infeasible.fallback
+    check = infeasible.check()
+    assert not check.optimal and check.primal_residual > TOL and "force equality" in check.reason
+    bad = exact.solve(q, None, [np.nan, 0.0, 0.0])
+    check = bad.check()
+    assert bad.status == "invalid_input" and not check.optimal and np.isnan(check.dual_residual)
+    assert "not finite" in check.reason and check.limit_violation == 0.0
+
+
+# ---------------------------------------------------------------- the contact QP
+@pytest.fixture(scope="module")
+def standing():
+    robot = load_humanoid()
+    return robot, crouched(robot)
+
+
+def _feet(mu):
+    return tuple(Contact(c.frame, "surface", friction=mu, half_length=0.12, half_width=0.05) for c in FEET)
+
+
+@pytest.mark.parametrize(
+    "mu, force, limit, shortcut",
+    [
+        (0.05, [0.0, 300.0, 0.0], 1e4, True),  # friction binds
+        (0.7, [600.0, 0.0, 0.0], None, True),  # torque limits and CoP bind
+        (0.7, [600.0, 0.0, 0.0], None, False),  # ProxSuite + polish
+        (0.7, [5.0, 0.0, 0.0], None, True),  # nothing binds: the contact ideal
+    ],
+)
+def test_contact_qp_optima_pass_and_perturbed_torques_fail(standing, mu, force, limit, shortcut):
+    robot, q = standing
+    task = wbc.Task("right_palm")
+    ctrl = ContactQPController(robot, task, _feet(mu), torque_limits=limit, shortcut=shortcut)
+    sol = ctrl.solve(q, np.zeros(robot.nv), np.array(force))
+    assert isinstance(sol, ContactSolution) and sol.success
+    check = sol.check()
+    assert check.optimal and sol.is_optimal(), check
+    assert check.limit_violation == 0.0 and check.cone_violation <= 1e-9 * np.abs(sol.contact_forces).max()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        assert not _perturbed(sol, rng, 1e-3).is_optimal()
+
+
+def test_contact_qp_invalid_input_is_not_checkable(standing):
+    robot, q = standing
+    ctrl = ContactQPController(robot, wbc.Task("right_palm"), _feet(0.7))
+    sol = ctrl.solve(q, np.zeros(robot.nv), [np.inf, 0.0, 0.0])
+    check = sol.check()
+    assert sol.status == "invalid_input" and not check.optimal and np.isnan(check.primal_residual)
+    assert "not finite" in check.reason

@@ -129,6 +129,7 @@ from scipy.linalg import LinAlgError
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits
 from wbc.control.mappings import ideal_from_gram
+from wbc.control.optimality import UnstatedProblem
 from wbc.control.polish import polish_lexicographic, polish_weighted
 from wbc.control.qp_backends import (
     BIG,
@@ -155,7 +156,7 @@ from wbc.control.qp_common import (
     non_finite_message,
     scale_into,
 )
-from wbc.control.qp_problem import ReducedProblem, ScaledQP, scaled_qp
+from wbc.control.qp_problem import LexicographicProblem, ReducedProblem, ScaledQP, scaled_qp
 from wbc.control.solution import Solution
 from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, compute_terms
 from wbc.exceptions import InvalidInputError
@@ -273,6 +274,7 @@ class QPController(QPControllerBase):
         self._side: np.ndarray | None = None  # last step's active set (+1 upper, −1 lower)
         self._as: ActiveSet | None = None  # this step's active-set solver, if built
         self._lim: TorqueLimits | None = None
+        self._snapshot: tuple | None = None  # (limit data, copies of its limits) for the results
         if solver == NATIVE_SOLVER:
             self._proxqp = import_proxsuite()
             self._settings = checked_proxsuite_settings(
@@ -365,7 +367,7 @@ class QPController(QPControllerBase):
             return self._invalid(start, force, pb.ideal(f_safe, t_safe, self.damping), pb, bad, q_ok=True)
 
         if not force.dot(force) > TINY_INPUT**2 and (tau0 is None or not tau0.dot(tau0) > TINY_INPUT**2):
-            return self._zero(start, pb, t, q, v, force)
+            return self._zero(start, pb, t, q, v, force, tau0)
         ideal = pb.ideal(force, tau0, self.damping)
         lim = self._limit_data(self.torque_lower, self.torque_upper)
         if pb.overflow is None and tau0 is not None and not tau0.dot(tau0) <= lim.absurd2:
@@ -387,15 +389,28 @@ class QPController(QPControllerBase):
                 return self._too_large(start, force, tau0, pb, t, q, v)
         return self._with_backend(start, pb, t, q, v, force, tau0, ideal)
 
-    def _zero(self, start, pb, t, q, v, force) -> Solution:
+    def _stated(self, pb: ReducedProblem, force: np.ndarray, tau0) -> LexicographicProblem:
+        """The step's problem, kept by its result for :meth:`Solution.check` (``force`` is the
+        result's own copy; Γ₀ and the limits are copied, the limits once per change of them: the
+        caller may reuse its arrays)."""
+        lim = self._lim  # this step's (``_limit_data`` renews it when the limits change)
+        snap = self._snapshot
+        if snap is None or snap[0] is not lim:
+            snap = self._snapshot = (lim, lim.lower.copy(), lim.upper.copy())
+        return LexicographicProblem(
+            pb, force, None if tau0 is None else tau0.copy(), snap[1], snap[2], self.exact_force
+        )
+
+    def _zero(self, start, pb, t, q, v, force, tau0) -> Solution:
         """Zero torques for inputs below :data:`TINY_INPUT` (no backend call)."""
         zero = np.zeros(self._km[0])
+        fd = force.copy()
         return Solution(
-            zero,
-            LazyForce(pb, zero),
-            force.copy(),
-            _st.SOLVED,
-            SKIPPED,
+            tau=zero,
+            _force=LazyForce(pb, zero),
+            force_desired=fd,
+            status=_st.SOLVED,
+            solver_status=SKIPPED,
             solver=self.solver,
             active_limits=self._limit_data(self.torque_lower, self.torque_upper).at_limits(zero),
             damped=pb.damped,
@@ -403,6 +418,7 @@ class QPController(QPControllerBase):
             message=_MSG_TINY,
             polished=True,
             total_time=time.perf_counter() - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _inputs(self, q, v, force_desired, tau0, terms):
@@ -441,18 +457,20 @@ class QPController(QPControllerBase):
         if inside:
             # the unconstrained optimum is feasible, hence the QP's optimum: no backend call
             self._side = None
+            fd = force.copy()
             return Solution(
-                ideal,
-                LazyForce(pb, ideal),
-                force.copy(),
-                _st.SOLVED,
-                SKIPPED,
+                tau=ideal,
+                _force=LazyForce(pb, ideal),
+                force_desired=fd,
+                status=_st.SOLVED,
+                solver_status=SKIPPED,
                 solver=self.solver,
                 active_limits=active.copy(),
                 _acceleration=LazyAcceleration(t, q.copy(), v.copy(), ideal),
                 message=_MSG_SKIPPED,
                 polished=True,
                 total_time=time.perf_counter() - start,
+                _problem=self._stated(pb, fd, tau0),
             )
         if not self.polish:
             return None
@@ -462,20 +480,22 @@ class QPController(QPControllerBase):
             return None
         tau, rounds = out
         now = time.perf_counter()
+        fd = force.copy()
         return Solution(
-            tau,
-            LazyForce(pb, tau),
-            force.copy(),
-            _st.SOLVED,
-            ACTIVE_SET,
-            rounds,
-            now - t_as,
+            tau=tau,
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
+            status=_st.SOLVED,
+            solver_status=ACTIVE_SET,
+            iterations=rounds,
+            solve_time=now - t_as,
             solver=self.solver,
             active_limits=lim.at_limits(tau),
             _acceleration=LazyAcceleration(t, q.copy(), v.copy(), tau),
             message=_MSG_ACTIVE_SET,
             polished=True,
             total_time=now - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _with_backend(self, start, pb, t, q, v, force, tau0, ideal) -> Solution:
@@ -518,10 +538,11 @@ class QPController(QPControllerBase):
             message = (
                 f"X = J̄ᵀSᵀ has rank {pb.rank} < {m}: warm start from the damped ideal torques; best effort"
             )
+        fd = force.copy()
         return Solution(
             tau=tau,
-            force=LazyForce(pb, tau),
-            force_desired=force.copy(),
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
             status=status,
             solver_status=res.solver_status,
             iterations=res.iterations,
@@ -535,6 +556,7 @@ class QPController(QPControllerBase):
             polished=polished,
             total_time=time.perf_counter() - start,
             raw=res.raw,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _call_backend(self, sqp: ScaledQP) -> BackendResult:
@@ -760,10 +782,11 @@ class QPController(QPControllerBase):
         sizes = f"max |force_desired| = {float(abs(force).max()):.3g}" + (
             "" if tau0 is None else f", max |tau0| = {float(abs(tau0).max()):.3g}"
         )
+        fd = force.copy()
         return Solution(
             tau=tau,
-            force=LazyForce(pb, tau),
-            force_desired=force.copy(),
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
             status=_st.INVALID_INPUT,
             solver_status="not_run",
             fallback=True,
@@ -777,6 +800,7 @@ class QPController(QPControllerBase):
             "too large for this configuration; fallback: the ideal torques scaled into "
             "the limits",
             total_time=time.perf_counter() - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _invalid(self, start, force, ideal, pb, bad, q_ok: bool) -> Solution:
@@ -795,7 +819,7 @@ class QPController(QPControllerBase):
         active = self._limit_data(lower, upper).at_limits(tau)
         return Solution(
             tau=tau,
-            force=produced,
+            _force=produced,
             force_desired=force.copy(),
             status=_st.INVALID_INPUT,
             solver_status="not_run",
@@ -805,4 +829,5 @@ class QPController(QPControllerBase):
             solver=self.solver,
             message=message,
             total_time=time.perf_counter() - start,
+            _problem=UnstatedProblem(lower.copy(), upper.copy(), what),
         )

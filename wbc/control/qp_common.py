@@ -174,8 +174,23 @@ def limit_thresholds(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, 
     return lo, hi
 
 
-def scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """α τ with the largest α ∈ [0, 1] that puts it within [lower, upper] (lower ≤ 0 ≤ upper)."""
+def scale_into(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray, origin=None) -> np.ndarray:
+    """α τ with the largest α ∈ [0, 1] that puts it within [lower, upper] (lower ≤ 0 ≤ upper).
+
+    With ``origin`` (a point within the limits, e.g. the holding torques Γ_h): origin + α (τ − origin)
+    instead; an origin outside the limits is ignored (τ itself is scaled). Non-finite entries of
+    the result count as 0; the result is clipped into the limits (rounding).
+    """
+    if origin is not None and np.all(origin >= lower) and np.all(origin <= upper):
+        step = tau - origin
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(
+                step > 0, (upper - origin) / step, np.where(step < 0, (lower - origin) / step, np.inf)
+            )
+        alpha = min(1.0, float(np.min(ratio, initial=np.inf)))
+        out = origin + max(alpha, 0.0) * step
+        out = np.where(np.isfinite(out), out, 0.0)
+        return np.minimum(np.maximum(out, lower), upper)
     tau = np.where(np.isfinite(tau), tau, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(tau > 0, upper / tau, np.where(tau < 0, lower / tau, np.inf))

@@ -5,7 +5,9 @@ q̈ is eliminated exactly (the derivation is in :mod:`wbc.control.qp`), which le
 per-state :class:`~wbc.dynamics.terms.TaskTerms` so that a step that needs only the ideal torques
 pays only for them: the primary ½ ‖P Γ − p‖² (the force error in the Λ⁻¹ metric), the secondary
 ½ (Γ − Γ₀)ᵀ H₂ (Γ − Γ₀) (the acceleration energy in the force null space), the ε-weighted sum
-the backend solves, and the equality X Γ = F_d of ``exact_force``.
+the backend solves, and the equality X Γ = F_d of ``exact_force``. :class:`LexicographicProblem`
+is what a :class:`~wbc.control.solution.Solution` keeps of it to check its torques against the
+lexicographic problem (:func:`wbc.control.optimality.lexicographic_kkt`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from wbc.control.mappings import ideal_from_gram
+from wbc.control.optimality import OptimalityCheck, lexicographic_kkt, not_checkable
 from wbc.dynamics.terms import TaskTerms
 from wbc.util.linalg import trtrs as dtrtrs  # BLAS-backed: one thread for small solves
 
@@ -265,6 +268,36 @@ class ReducedProblem:
 
 
 _EYE: dict[int, np.ndarray] = {}
+
+
+class LexicographicProblem:
+    """The lexicographic problem of one step (:mod:`wbc.control.qp`), for the KKT check of its result.
+
+    First ½ ‖P Γ − p‖² (the force error ‖X Γ − F_d‖²_{Λ⁻¹}) over the box [``lower``, ``upper``] —
+    with ``exact`` the equality P Γ = p instead —, then the null-space term
+    ½ (Γ − Γ₀)ᵀ H₂ (Γ − Γ₀) among its minimisers. The matrices come from the step's
+    :class:`ReducedProblem`, computed only when :meth:`check` is called.
+    """
+
+    __slots__ = ("pb", "force", "tau0", "lower", "upper", "exact")
+
+    def __init__(self, pb: ReducedProblem, force, tau0, lower, upper, exact: bool):
+        self.pb, self.force, self.tau0 = pb, force, tau0
+        self.lower, self.upper, self.exact = lower, upper, exact
+
+    def check(self, tau, tol: float, *, force_residual: float = float("nan")) -> OptimalityCheck:
+        """The KKT conditions of both levels at Γ (:func:`wbc.control.optimality.lexicographic_kkt`)."""
+        pb = self.pb
+        try:
+            P, p = pb.P, pb.p(self.force)
+            H2, g2 = pb.secondary(self.tau0)
+        except (LinAlgError, ValueError, ArithmeticError) as exc:
+            return not_checkable(
+                f"the problem's matrices could not be formed: {exc}", tol, force_residual=force_residual
+            )
+        return lexicographic_kkt(
+            P, p, H2, g2, self.lower, self.upper, tau, tol, exact=self.exact, force_residual=force_residual
+        )
 
 
 def cho_solve(c, b):
