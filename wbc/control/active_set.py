@@ -136,7 +136,7 @@ class ActiveSet:
         if pb.rc >= _GRAM_RCOND:
             # E = D L_G⁻ᵀ is orthonormal to 1e-16 / rcond(L_G)² ≤ 1e-12: U = L_M E from the
             # Gram factor the ideal torques used
-            ut, info = dtrtrs(pb._lg, t._jhat_t.T, lower=1)  # L_G⁻¹ (L_M D)ᵀ
+            ut, info = dtrtrs(pb.gram_factor, t._jhat_t.T, lower=1)  # L_G⁻¹ (L_M D)ᵀ
             if info != 0:
                 raise LinAlgError(f"singular Gram factor (LAPACK dtrtrs info={info})")
             u = ut.T

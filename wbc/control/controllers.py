@@ -307,7 +307,7 @@ class QPControllerAdapter(Controller):
             tau = qp.shortcut_torques(terms, force_desired, tau0)
             if tau is not None:  # strictly within the QP's limits: what solve() returns here
                 elapsed = _clock() - start
-                lim = qp._lim
+                lim = qp.limit_data
                 if lim is not self._checked_limits:  # the same thresholds as the saturation's?
                     self._checked_limits = lim
                     self._same_thresholds = bool(

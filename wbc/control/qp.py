@@ -302,6 +302,12 @@ class QPController(QPControllerBase):
             return
         self._limits = parse_torque_limits(limits, self.robot.num_actuated)
 
+    @property
+    def limit_data(self) -> TorqueLimits | None:
+        """The tolerances of the limits of the last step (``active_limits`` thresholds, the
+        active-set method's), None before the first step."""
+        return self._lim
+
     def _limit_data(self, lower, upper) -> TorqueLimits:
         """Tolerances derived from the limits, recomputed when they change (even in place)."""
         lim = self._lim

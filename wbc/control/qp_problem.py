@@ -75,6 +75,11 @@ class ReducedProblem:
         self._Lc = self._pinv = self._P = self._WE = self._Ya = self._H2 = self._g2 = None
         self._tau0 = None
 
+    @property
+    def gram_factor(self) -> np.ndarray | None:
+        """L_G, the lower Cholesky factor of G = Dᵀ D (m × m), or None when X is rank deficient."""
+        return self._lg
+
     # ---------------------------------------------------------------- the ideal torques
     def ideal(self, force, tau0, damping: float) -> np.ndarray:
         """The ideal torques (Eq. 24–25), damped when X is rank deficient (as ``ideal_torques``).
