@@ -128,7 +128,8 @@ from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits
-from wbc.control.mappings import _ideal_exact
+from wbc.control.mappings import ideal_from_gram
+from wbc.control.optimality import UnstatedProblem
 from wbc.control.polish import polish_lexicographic, polish_weighted
 from wbc.control.qp_backends import (
     BIG,
@@ -149,9 +150,13 @@ from wbc.control.qp_common import (
     LazyForce,
     QPControllerBase,
     as_vector,
+    check_positive,
+    check_robot_task,
+    checked_proxsuite_settings,
+    non_finite_message,
     scale_into,
 )
-from wbc.control.qp_problem import ReducedProblem, ScaledQP, scaled_qp
+from wbc.control.qp_problem import LexicographicProblem, ReducedProblem, ScaledQP, scaled_qp
 from wbc.control.solution import Solution
 from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, compute_terms
 from wbc.exceptions import InvalidInputError
@@ -246,20 +251,14 @@ class QPController(QPControllerBase):
         rcond: float = DEFAULT_RCOND,
         **solver_settings,
     ):
-        if not isinstance(robot, Robot):
-            raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
-        if not isinstance(task, Task):
-            raise InvalidInputError(f"task must be a wbc.Task, got {type(task).__name__}")
-        robot.frame_id(task.frame)  # UnknownFrameError now rather than at the first step
+        check_robot_task(robot, task)
         self.robot = robot
         self.task = task
         self._km = (robot.num_actuated, task.dim)
         self._limits: tuple[np.ndarray, np.ndarray] | None = None
         if torque_limits is not None:
             self.set_torque_limits(torque_limits)
-        for name, value in (("secondary_weight", secondary_weight), ("damping", damping), ("rcond", rcond)):
-            if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value <= 0:
-                raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
+        check_positive(secondary_weight=secondary_weight, damping=damping, rcond=rcond)
         self.exact_force = bool(exact_force)
         self.secondary_weight = float(secondary_weight)
         self.warm_start = bool(warm_start)
@@ -275,22 +274,16 @@ class QPController(QPControllerBase):
         self._side: np.ndarray | None = None  # last step's active set (+1 upper, −1 lower)
         self._as: ActiveSet | None = None  # this step's active-set solver, if built
         self._lim: TorqueLimits | None = None
+        self._snapshot: tuple | None = None  # (limit data, copies of its limits) for the results
         if solver == NATIVE_SOLVER:
             self._proxqp = import_proxsuite()
-            self._settings = dict(PROXSUITE_DEFAULTS)
-            probe = self._proxqp.dense.QP(1, 0, 0, True).settings
-            for key in solver_settings:
-                if key == "initial_guess":
-                    raise InvalidInputError(
-                        "initial_guess is managed by the controller; pass warm_start=True "
-                        "(ideal torques clipped into the limits) or warm_start=False (cold)"
-                    )
-                if key.startswith("_") or not hasattr(probe, key):
-                    valid = sorted(a for a in dir(probe) if not a.startswith("_"))
-                    raise InvalidInputError(
-                        f"unknown ProxSuite setting {key!r}; valid settings: {', '.join(valid)}"
-                    )
-            self._settings.update(solver_settings)
+            self._settings = checked_proxsuite_settings(
+                self._proxqp,
+                solver_settings,
+                PROXSUITE_DEFAULTS,
+                managed_hint="pass warm_start=True (ideal torques clipped into the limits) "
+                "or warm_start=False (cold)",
+            )
             self._qpsolvers = None
         else:
             self._qpsolvers = import_qpsolvers(solver)
@@ -308,6 +301,12 @@ class QPController(QPControllerBase):
             self._limits = None
             return
         self._limits = parse_torque_limits(limits, self.robot.num_actuated)
+
+    @property
+    def limit_data(self) -> TorqueLimits | None:
+        """The tolerances of the limits of the last step (``active_limits`` thresholds, the
+        active-set method's), None before the first step."""
+        return self._lim
 
     def _limit_data(self, lower, upper) -> TorqueLimits:
         """Tolerances derived from the limits, recomputed when they change (even in place)."""
@@ -374,7 +373,7 @@ class QPController(QPControllerBase):
             return self._invalid(start, force, pb.ideal(f_safe, t_safe, self.damping), pb, bad, q_ok=True)
 
         if not force.dot(force) > TINY_INPUT**2 and (tau0 is None or not tau0.dot(tau0) > TINY_INPUT**2):
-            return self._zero(start, pb, t, q, v, force)
+            return self._zero(start, pb, t, q, v, force, tau0)
         ideal = pb.ideal(force, tau0, self.damping)
         lim = self._limit_data(self.torque_lower, self.torque_upper)
         if pb.overflow is None and tau0 is not None and not tau0.dot(tau0) <= lim.absurd2:
@@ -396,15 +395,28 @@ class QPController(QPControllerBase):
                 return self._too_large(start, force, tau0, pb, t, q, v)
         return self._with_backend(start, pb, t, q, v, force, tau0, ideal)
 
-    def _zero(self, start, pb, t, q, v, force) -> Solution:
+    def _stated(self, pb: ReducedProblem, force: np.ndarray, tau0) -> LexicographicProblem:
+        """The step's problem, kept by its result for :meth:`Solution.check` (``force`` is the
+        result's own copy; Γ₀ and the limits are copied, the limits once per change of them: the
+        caller may reuse its arrays)."""
+        lim = self._lim  # this step's (``_limit_data`` renews it when the limits change)
+        snap = self._snapshot
+        if snap is None or snap[0] is not lim:
+            snap = self._snapshot = (lim, lim.lower.copy(), lim.upper.copy())
+        return LexicographicProblem(
+            pb, force, None if tau0 is None else tau0.copy(), snap[1], snap[2], self.exact_force
+        )
+
+    def _zero(self, start, pb, t, q, v, force, tau0) -> Solution:
         """Zero torques for inputs below :data:`TINY_INPUT` (no backend call)."""
         zero = np.zeros(self._km[0])
+        fd = force.copy()
         return Solution(
-            zero,
-            LazyForce(pb, zero),
-            force.copy(),
-            _st.SOLVED,
-            SKIPPED,
+            tau=zero,
+            _force=LazyForce(pb, zero),
+            force_desired=fd,
+            status=_st.SOLVED,
+            solver_status=SKIPPED,
             solver=self.solver,
             active_limits=self._limit_data(self.torque_lower, self.torque_upper).at_limits(zero),
             damped=pb.damped,
@@ -412,6 +424,7 @@ class QPController(QPControllerBase):
             message=_MSG_TINY,
             polished=True,
             total_time=time.perf_counter() - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _inputs(self, q, v, force_desired, tau0, terms):
@@ -450,18 +463,20 @@ class QPController(QPControllerBase):
         if inside:
             # the unconstrained optimum is feasible, hence the QP's optimum: no backend call
             self._side = None
+            fd = force.copy()
             return Solution(
-                ideal,
-                LazyForce(pb, ideal),
-                force.copy(),
-                _st.SOLVED,
-                SKIPPED,
+                tau=ideal,
+                _force=LazyForce(pb, ideal),
+                force_desired=fd,
+                status=_st.SOLVED,
+                solver_status=SKIPPED,
                 solver=self.solver,
                 active_limits=active.copy(),
                 _acceleration=LazyAcceleration(t, q.copy(), v.copy(), ideal),
                 message=_MSG_SKIPPED,
                 polished=True,
                 total_time=time.perf_counter() - start,
+                _problem=self._stated(pb, fd, tau0),
             )
         if not self.polish:
             return None
@@ -471,20 +486,22 @@ class QPController(QPControllerBase):
             return None
         tau, rounds = out
         now = time.perf_counter()
+        fd = force.copy()
         return Solution(
-            tau,
-            LazyForce(pb, tau),
-            force.copy(),
-            _st.SOLVED,
-            ACTIVE_SET,
-            rounds,
-            now - t_as,
+            tau=tau,
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
+            status=_st.SOLVED,
+            solver_status=ACTIVE_SET,
+            iterations=rounds,
+            solve_time=now - t_as,
             solver=self.solver,
             active_limits=lim.at_limits(tau),
             _acceleration=LazyAcceleration(t, q.copy(), v.copy(), tau),
             message=_MSG_ACTIVE_SET,
             polished=True,
             total_time=now - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _with_backend(self, start, pb, t, q, v, force, tau0, ideal) -> Solution:
@@ -527,10 +544,11 @@ class QPController(QPControllerBase):
             message = (
                 f"X = J̄ᵀSᵀ has rank {pb.rank} < {m}: warm start from the damped ideal torques; best effort"
             )
+        fd = force.copy()
         return Solution(
             tau=tau,
-            force=LazyForce(pb, tau),
-            force_desired=force.copy(),
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
             status=status,
             solver_status=res.solver_status,
             iterations=res.iterations,
@@ -544,6 +562,7 @@ class QPController(QPControllerBase):
             polished=polished,
             total_time=time.perf_counter() - start,
             raw=res.raw,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _call_backend(self, sqp: ScaledQP) -> BackendResult:
@@ -596,7 +615,7 @@ class QPController(QPControllerBase):
             or not tau0.dot(tau0) <= lim.absurd2
         ):
             return None  # (also a non-finite Γ₀: the comparison is False)
-        tau = _ideal_exact(terms, lg, force, tau0)
+        tau = ideal_from_gram(terms, lg, force, tau0)
         fused = terms.__dict__.get("_fused")
         if fused is not None and lim.fused is not None:  # finite and strictly within, compiled
             if not fused.within(tau, lim.fused):
@@ -769,10 +788,11 @@ class QPController(QPControllerBase):
         sizes = f"max |force_desired| = {float(abs(force).max()):.3g}" + (
             "" if tau0 is None else f", max |tau0| = {float(abs(tau0).max()):.3g}"
         )
+        fd = force.copy()
         return Solution(
             tau=tau,
-            force=LazyForce(pb, tau),
-            force_desired=force.copy(),
+            _force=LazyForce(pb, tau),
+            force_desired=fd,
             status=_st.INVALID_INPUT,
             solver_status="not_run",
             fallback=True,
@@ -786,25 +806,26 @@ class QPController(QPControllerBase):
             "too large for this configuration; fallback: the ideal torques scaled into "
             "the limits",
             total_time=time.perf_counter() - start,
+            _problem=self._stated(pb, fd, tau0),
         )
 
     def _invalid(self, start, force, ideal, pb, bad, q_ok: bool) -> Solution:
-        what = "; ".join(f"{name} is not finite at indices {idx}" for name, idx in bad if idx)
+        what = non_finite_message(bad)
         lower, upper = self.torque_lower, self.torque_upper
         tau = scale_into(ideal, lower, upper)
         if q_ok:
             message = (
-                f"invalid input: {what}; fallback: the ideal torques scaled into the limits "
+                f"{what}; fallback: the ideal torques scaled into the limits "
                 "(non-finite force or tau0 entries taken as 0)"
             )
             produced = pb.force(tau)
         else:
-            message = f"invalid input: {what}; fallback: zero torques (no configuration)"
+            message = f"{what}; fallback: zero torques (no configuration)"
             produced = np.full(self.task.dim, np.nan)
         active = self._limit_data(lower, upper).at_limits(tau)
         return Solution(
             tau=tau,
-            force=produced,
+            _force=produced,
             force_desired=force.copy(),
             status=_st.INVALID_INPUT,
             solver_status="not_run",
@@ -814,4 +835,5 @@ class QPController(QPControllerBase):
             solver=self.solver,
             message=message,
             total_time=time.perf_counter() - start,
+            _problem=UnstatedProblem(lower.copy(), upper.copy(), what),
         )

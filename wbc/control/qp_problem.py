@@ -5,7 +5,9 @@ q̈ is eliminated exactly (the derivation is in :mod:`wbc.control.qp`), which le
 per-state :class:`~wbc.dynamics.terms.TaskTerms` so that a step that needs only the ideal torques
 pays only for them: the primary ½ ‖P Γ − p‖² (the force error in the Λ⁻¹ metric), the secondary
 ½ (Γ − Γ₀)ᵀ H₂ (Γ − Γ₀) (the acceleration energy in the force null space), the ε-weighted sum
-the backend solves, and the equality X Γ = F_d of ``exact_force``.
+the backend solves, and the equality X Γ = F_d of ``exact_force``. :class:`LexicographicProblem`
+is what a :class:`~wbc.control.solution.Solution` keeps of it to check its torques against the
+lexicographic problem (:func:`wbc.control.optimality.lexicographic_kkt`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from wbc.control.mappings import _ideal_exact
+from wbc.control.mappings import ideal_from_gram
+from wbc.control.optimality import OptimalityCheck, lexicographic_kkt, not_checkable
 from wbc.dynamics.terms import TaskTerms
 from wbc.util.linalg import trtrs as dtrtrs  # BLAS-backed: one thread for small solves
 
@@ -72,6 +75,11 @@ class ReducedProblem:
         self._Lc = self._pinv = self._P = self._WE = self._Ya = self._H2 = self._g2 = None
         self._tau0 = None
 
+    @property
+    def gram_factor(self) -> np.ndarray | None:
+        """L_G, the lower Cholesky factor of G = Dᵀ D (m × m), or None when X is rank deficient."""
+        return self._lg
+
     # ---------------------------------------------------------------- the ideal torques
     def ideal(self, force, tau0, damping: float) -> np.ndarray:
         """The ideal torques (Eq. 24–25), damped when X is rank deficient (as ``ideal_torques``).
@@ -81,7 +89,7 @@ class ReducedProblem:
         """
         t = self.t
         if not self.damped:
-            tau = _ideal_exact(t, self._lg, force, tau0)
+            tau = ideal_from_gram(t, self._lg, force, tau0)
             if isfinite(tau.dot(tau)) or np.isfinite(tau).all():
                 return tau
         else:
@@ -265,6 +273,36 @@ class ReducedProblem:
 
 
 _EYE: dict[int, np.ndarray] = {}
+
+
+class LexicographicProblem:
+    """The lexicographic problem of one step (:mod:`wbc.control.qp`), for the KKT check of its result.
+
+    First ½ ‖P Γ − p‖² (the force error ‖X Γ − F_d‖²_{Λ⁻¹}) over the box [``lower``, ``upper``] —
+    with ``exact`` the equality P Γ = p instead —, then the null-space term
+    ½ (Γ − Γ₀)ᵀ H₂ (Γ − Γ₀) among its minimisers. The matrices come from the step's
+    :class:`ReducedProblem`, computed only when :meth:`check` is called.
+    """
+
+    __slots__ = ("pb", "force", "tau0", "lower", "upper", "exact")
+
+    def __init__(self, pb: ReducedProblem, force, tau0, lower, upper, exact: bool):
+        self.pb, self.force, self.tau0 = pb, force, tau0
+        self.lower, self.upper, self.exact = lower, upper, exact
+
+    def check(self, tau, tol: float, *, force_residual: float = float("nan")) -> OptimalityCheck:
+        """The KKT conditions of both levels at Γ (:func:`wbc.control.optimality.lexicographic_kkt`)."""
+        pb = self.pb
+        try:
+            P, p = pb.P, pb.p(self.force)
+            H2, g2 = pb.secondary(self.tau0)
+        except (LinAlgError, ValueError, ArithmeticError) as exc:
+            return not_checkable(
+                f"the problem's matrices could not be formed: {exc}", tol, force_residual=force_residual
+            )
+        return lexicographic_kkt(
+            P, p, H2, g2, self.lower, self.upper, tau, tol, exact=self.exact, force_residual=force_residual
+        )
 
 
 def cho_solve(c, b):
