@@ -3,9 +3,13 @@
 The matrices of a control step are small (nv ≤ a few dozen): OpenBLAS worker threads cost more
 than they save there, and on a loaded machine a worker that waits for a core turns a 10 µs call
 into milliseconds. NumPy's and SciPy's OpenBLAS start with one thread per core unless the user
-set ``OPENBLAS_NUM_THREADS=1`` before importing them. The public per-step calls of the library
-(terms, mappings, controllers, plants) therefore run under :func:`single_blas_thread`, which
-sets every loaded BLAS to one thread on entry and puts back the user's thread counts on exit.
+set ``OPENBLAS_NUM_THREADS=1`` before importing them. :func:`single_blas_thread` sets every
+loaded BLAS to one thread on entry and puts back the user's thread counts on exit. The command
+line runs every command inside it, and :class:`wbc.control.wholebody.WholeBodyController` each
+solve. The other per-step library calls need no guard: they call only BLAS and LAPACK routines
+that keep matrices of this size on the calling thread (``wbc.util.linalg.trtrs`` replaces LAPACK's
+``dtrtrs``, which does not; ``docs/performance.md`` has the measurements). A user can wrap a
+control loop of their own in the guard.
 
 :func:`threadpoolctl.threadpool_limits` does the same but scans the loaded shared libraries at
 every call (about 1.5 ms here); this module scans once, with :class:`threadpoolctl.ThreadpoolController`,
