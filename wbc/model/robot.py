@@ -124,8 +124,9 @@ class Robot:
                 QP), unless limits were set first. The mappings need no limits.
             allow_invalid_inertia: load the model even when a body's rotational inertia is not a
                 rigid body's (a negative principal moment, or one larger than the sum of the other
-                two, beyond rounding: :func:`wbc.model.model_checks.inertia_problem`); a :class:`ModelWarning` names each
-                such body. By default that is a :class:`ModelError`.
+                two, beyond rounding: :func:`wbc.model.model_checks.inertia_problem`); a
+                :class:`ModelWarning` names each such body. By default that is a
+                :class:`ModelError`.
 
         Raises:
             ModelError: missing or malformed file, non-positive masses, invalid inertias (unless
