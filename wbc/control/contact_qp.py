@@ -116,11 +116,11 @@ HOLD_FLAG = 1e-6
 
 PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
 
-_RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 2000}
+_RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 200, "max_iter_in": 50}
 """Settings of the second, stricter solve when ProxSuite first reports a problem infeasible: its
 default infeasibility test (eps_primal_inf = 1e-4 on the scaled problem) can be fooled by a thin
-feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum)."""
-
+feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum). The caps bound
+its time (an uncapped recheck of one hostile input ran 2.5 million inner iterations, 38 s)."""
 
 class ContactQPController(QPControllerBase):
     """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
