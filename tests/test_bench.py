@@ -181,3 +181,28 @@ def test_default_environment_rows_come_from_children_with_each_environment():
 
     text = "\n".join(format_default_env(rep.default_env, _table))
     assert "default environment vs OPENBLAS_NUM_THREADS=1" in text and "worst ratios" in text
+    assert "A/A control" in text
+    for r in res["rows"]:
+        assert r["control_median_ratio"] >= 1 and r["control_p99_ratio"] >= 1
+        inproc = r["in_process"]  # the default child's own comparison, BLAS set to 1 at run time
+        assert inproc["as_is_median_us"] > 0 and inproc["one_median_us"] > 0
+        assert math.isclose(inproc["median_ratio"], inproc["as_is_median_us"] / inproc["one_median_us"])
+    assert "in-process" in text
+
+
+def test_each_statistic_is_the_best_of_its_runs_and_the_control_is_a_spread():
+    from wbc.bench.default_env import _best, _spread
+
+    key = ("r", "c")
+    runs = [
+        {key: {"median_us": 10.0, "p99_us": 50.0, "worker_ticks": 0, "nv": 2}},
+        {key: {"median_us": 12.0, "p99_us": 20.0, "worker_ticks": 3, "nv": 2}},
+        {key: {"median_us": 11.0, "p99_us": 90.0, "worker_ticks": 0, "nv": 2}},
+    ]
+    best = _best(runs)[key]
+    assert best["median_us"] == 10.0 and best["p99_us"] == 20.0  # from different runs
+    assert best["worker_ticks"] == 3  # any run's BLAS worker time is reported
+    assert runs[0][key]["p99_us"] == 50.0  # the runs are not modified
+    assert _spread({"p99_us": 20.0}, {"p99_us": 30.0}, "p99_us") == 1.5
+    assert _spread({"p99_us": 30.0}, {"p99_us": 20.0}, "p99_us") == 1.5
+    assert math.isnan(_spread(None, {"p99_us": 1.0}, "p99_us"))

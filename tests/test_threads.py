@@ -149,3 +149,15 @@ def test_compiled_leave_without_enter_is_refused():
     with pytest.raises(RuntimeError, match="without a matching enter"):
         guard.leave()
     assert guard.depth() == 0
+
+
+def test_set_blas_thread_counts_sets_each_library(two_threads):
+    from wbc.util.threads import set_blas_thread_counts
+
+    n = len(blas_thread_counts())
+    set_blas_thread_counts([1] * n)
+    assert set(_counts()) == {1}
+    set_blas_thread_counts([2] * n)
+    assert set(_counts()) == {2}
+    with pytest.raises(ValueError, match="BLAS libraries are loaded"):
+        set_blas_thread_counts([1] * (n + 1))

@@ -313,7 +313,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] == "--_child":  # internal: one pipeline run / replay in its own process
         a = json.loads(argv[2])
         if argv[1] == "default_env":  # the per-step rows in the child's own environment
-            out = child_steps(a["robots"], a["steps"], a["warmup"], a.get("seed", 0))
+            out = child_steps(
+                a["robots"], a["steps"], a["warmup"], a.get("seed", 0), a.get("in_process", False)
+            )
         else:
             out = child(argv[1], a)
         print(json.dumps(out, default=_json_default))

@@ -194,4 +194,16 @@ def blas_thread_counts() -> list[int]:
     return [get() for get, _ in libraries]
 
 
-__all__ = ["blas_single_threaded", "blas_thread_counts", "single_blas_thread"]
+def set_blas_thread_counts(counts: list[int]) -> None:
+    """Set each loaded BLAS library's thread count (in the order of :func:`blas_thread_counts`):
+    a fraction of a µs per library, for benchmarks that switch between counts from call to call.
+    Outside :func:`single_blas_thread` only (inside it the guard's restore would undo it)."""
+    with _lock:
+        libraries = _blas_libraries()
+    if len(counts) != len(libraries):
+        raise ValueError(f"{len(libraries)} BLAS libraries are loaded, got {len(counts)} counts")
+    for (_, put), n in zip(libraries, counts, strict=True):
+        put(int(n))
+
+
+__all__ = ["blas_single_threaded", "blas_thread_counts", "set_blas_thread_counts", "single_blas_thread"]
