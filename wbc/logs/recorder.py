@@ -50,7 +50,6 @@ import datetime as _dt
 import math
 import os
 import pathlib
-import re
 import signal
 import threading
 import time
@@ -74,6 +73,16 @@ from wbc.logs.encoders import (
     pb_timestamp,
 )
 from wbc.logs.mcap_sink import MSG_OVERHEAD, MessageSink
+from wbc.logs.run_metadata import (
+    RESERVED_METADATA,
+    check_contacts,
+    check_name,
+    check_str_dict,
+    check_tasks,
+    contacts_metadata,
+    joint_limits_metadata,
+    tasks_metadata,
+)
 from wbc.logs.samples import (
     FORMAT_VERSION,
     FRAME_TRANSFORMS_SCHEMA,
@@ -98,10 +107,6 @@ from wbc.logs.samples import (
 from wbc.util.outputs import PendingOutput, create_output
 
 __all__ = ["Recorder"]
-
-#: Names of runs and controllers: they become topic components and Rerun entity paths.
-NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
-RESERVED_METADATA = ("wbc.recording", "wbc.recording.end")
 
 
 class _Run:
@@ -138,163 +143,6 @@ class _Run:
         self.contact_rows: int | None = None
         self.tasks: dict[str, list[TaskInfo]] = {}
         self.joint_limits: JointLimitInfo | None = None
-
-
-def _check_name(kind: str, name: Any) -> str:
-    if not isinstance(name, str) or not NAME_RE.match(name):
-        raise InvalidInputError(
-            f"invalid {kind} name {name!r}: use letters, digits, '_', '.', '-' "
-            "(it becomes part of the MCAP topic)"
-        )
-    return name
-
-
-def _check_str_dict(what: str, d: Any) -> dict[str, str]:
-    if not isinstance(d, Mapping):
-        raise InvalidInputError(f"{what} must be a dict[str, str], got {type(d).__name__}")
-    out: dict[str, str] = {}
-    for k, v in d.items():
-        if not isinstance(k, str) or not isinstance(v, str):
-            raise InvalidInputError(
-                f"{what} must be a dict[str, str]; entry {k!r}: {v!r} is "
-                f"{type(k).__name__}: {type(v).__name__}"
-            )
-        out[k] = v
-    return out
-
-
-#: Rows of the contact force of each contact kind (``wbc.model.contacts``): point 3, surface / grasp 6.
-CONTACT_DIMS = (3, 6)
-
-
-def _check_contacts(contacts: Any) -> list[tuple[str, int, float | None]]:
-    if isinstance(contacts, (str, bytes)) or not isinstance(contacts, Sequence):
-        raise InvalidInputError(
-            f"contacts must be a sequence of (frame, dim) or (frame, dim, friction), got {contacts!r}"
-        )
-    out: list[tuple[str, int, float | None]] = []
-    for c in contacts:
-        if isinstance(c, (str, bytes)) or not isinstance(c, Sequence) or len(c) not in (2, 3):
-            raise InvalidInputError(f"a contact is (frame, dim) or (frame, dim, friction), got {c!r}")
-        name, dim = c[0], c[1]
-        mu = c[2] if len(c) == 3 else None
-        if not isinstance(name, str) or not name:
-            raise InvalidInputError(f"contact frame names must be non-empty strings, got {name!r}")
-        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or int(dim) not in CONTACT_DIMS:
-            raise InvalidInputError(
-                f"contact {name!r}: dim must be 3 (point) or 6 (surface, grasp), got {dim!r}"
-            )
-        if mu is not None:
-            if (
-                isinstance(mu, bool)
-                or not isinstance(mu, (int, float, np.floating, np.integer))
-                or not (math.isfinite(float(mu)) and float(mu) > 0)
-            ):
-                raise InvalidInputError(
-                    f"contact {name!r}: friction must be a positive number or None, got {mu!r}"
-                )
-            mu = float(mu)
-        out.append((name, int(dim), mu))
-    names = [n for n, _, _ in out]
-    if len(set(names)) != len(names):
-        raise InvalidInputError(f"duplicate contact frames: {names}")
-    return out
-
-
-def _contacts_metadata(contacts: list[tuple[str, int, float | None]]) -> dict[str, str]:
-    import json
-
-    return {
-        "contacts": json.dumps([{"frame": n, "dim": d, "friction": mu} for n, d, mu in contacts]),
-        "rows": str(sum(d for _, d, _ in contacts)),
-        "convention": "lambda stacked in this order, [force; moment] per contact in the contact "
-        "frame (normal +z), N and N m",
-    }
-
-
-def _check_tasks(tasks: Any, controllers: Sequence[str]) -> dict[str, list[TaskInfo]]:
-    """``{controller: [TaskInfo, ...]}`` checked: declared controllers, distinct task names,
-    kinds and dimensions that make sense, as many components and units as rows."""
-    if tasks is None:
-        return {}
-    if not isinstance(tasks, Mapping):
-        raise InvalidInputError(f"tasks must map controller names to lists of TaskInfo, got {tasks!r}")
-    out: dict[str, list[TaskInfo]] = {}
-    for ctrl, items in tasks.items():
-        if ctrl not in controllers:
-            raise InvalidInputError(f"tasks of controller {ctrl!r}, which is not among {list(controllers)}")
-        if isinstance(items, (str, bytes)) or not isinstance(items, Sequence):
-            raise InvalidInputError(f"tasks of {ctrl!r} must be a sequence of TaskInfo, got {items!r}")
-        checked = []
-        for t in items:
-            if not isinstance(t, TaskInfo):
-                raise InvalidInputError(f"tasks of {ctrl!r} must be TaskInfo objects, got {t!r}")
-            if not isinstance(t.name, str) or not t.name:
-                raise InvalidInputError(f"task names must be non-empty strings, got {t.name!r}")
-            if t.kind not in ("force", "motion"):
-                raise InvalidInputError(f"task {t.name!r}: kind must be 'force' or 'motion', got {t.kind!r}")
-            if isinstance(t.dim, bool) or not isinstance(t.dim, (int, np.integer)) or t.dim < 0:
-                raise InvalidInputError(f"task {t.name!r}: dim must be an int >= 0, got {t.dim!r}")
-            for what in ("components", "units"):
-                vals = getattr(t, what)
-                if len(vals) not in (0, t.dim) or not all(isinstance(x, str) for x in vals):
-                    raise InvalidInputError(
-                        f"task {t.name!r}: {what} must be {t.dim} strings (one per row) or empty"
-                    )
-            checked.append(t)
-        names = [t.name for t in checked]
-        if len(set(names)) != len(names):
-            raise InvalidInputError(f"duplicate task names of controller {ctrl!r}: {names}")
-        out[ctrl] = checked
-    return out
-
-
-def _tasks_metadata(controller: str, tasks: list[TaskInfo]) -> dict[str, str]:
-    import json
-
-    items = [
-        {
-            "name": t.name,
-            "kind": t.kind,
-            "type": t.type,
-            "level": int(t.level),
-            "dim": int(t.dim),
-            "components": list(t.components) or [str(i) for i in range(t.dim)],
-            "units": list(t.units),
-            "tracking_unit": t.tracking_unit,
-        }
-        for t in tasks
-    ]
-    return {
-        "controller": controller,
-        "tasks": json.dumps(items),
-        "rows": str(sum(t.dim for t in tasks)),
-        "convention": "task_desired and task_achieved stacked in this order (dim rows per task): "
-        "force tasks N and N m, motion tasks their acceleration m/s^2 and rad/s^2; "
-        "task_tracking_error one per task (m or rad, tracking_unit), NaN: no target",
-    }
-
-
-def _joint_limits_metadata(info: JointLimitInfo) -> dict[str, str]:
-    import json
-
-    if not isinstance(info, JointLimitInfo):
-        raise InvalidInputError(f"joint_limits must be a JointLimitInfo, got {info!r}")
-    return {
-        "position": json.dumps(
-            [
-                {"joint": j, "lower": lo, "upper": hi}
-                for j, lo, hi in zip(info.position_joints, info.lower, info.upper, strict=True)
-            ]
-        ),
-        "velocity": json.dumps(
-            [{"joint": j, "limit": vm} for j, vm in zip(info.velocity_joints, info.velocity, strict=True)]
-        ),
-        "position_tolerance": repr(float(info.position_tolerance)),
-        "velocity_tolerance": repr(float(info.velocity_tolerance)),
-        "convention": "per step: joints beyond a limit by more than the tolerance (rad or m; "
-        "rad/s or m/s) and the largest excess (0 inside)",
-    }
 
 
 def _now_utc() -> str:
@@ -379,7 +227,7 @@ class Recorder:
                 raise InvalidInputError(f"metadata names must be non-empty strings, got {name!r}")
             if name in RESERVED_METADATA:
                 raise InvalidInputError(f"metadata name {name!r} is reserved for the recorder")
-            static_md[name] = _check_str_dict(f"metadata[{name!r}]", md)
+            static_md[name] = check_str_dict(f"metadata[{name!r}]", md)
 
         self._out: PendingOutput = create_output(
             self.path, replace=bool(overwrite), unique=bool(unique), what="recording"
@@ -582,7 +430,7 @@ class Recorder:
         checks (:class:`~wbc.logs.samples.JointLimitInfo`), written as ``run/<run>/joint_limits``;
         the plant samples may then carry the violation counts."""
         self._check_open()
-        _check_name("run", run)
+        check_name("run", run)
         if run == "robot_description":
             raise InvalidInputError("'robot_description' cannot be a run name")
         if run in self._runs or run in self._ended:
@@ -593,13 +441,13 @@ class Recorder:
                 raise InvalidInputError(f"joint names must be non-empty strings, got {j!r}")
         if len(set(joint_names)) != len(joint_names):
             raise InvalidInputError(f"duplicate joint names: {joint_names}")
-        controllers = [_check_name("controller", c) for c in controllers]
+        controllers = [check_name("controller", c) for c in controllers]
         if len(set(controllers)) != len(controllers):
             raise InvalidInputError(f"duplicate controller names: {controllers}")
-        contact_list = _check_contacts(contacts)
+        contact_list = check_contacts(contacts)
         rows = sum(d for _, d, _ in contact_list) if contact_list else None
-        task_map = _check_tasks(tasks, controllers)
-        limits_md = _joint_limits_metadata(joint_limits) if joint_limits is not None else None
+        task_map = check_tasks(tasks, controllers)
+        limits_md = joint_limits_metadata(joint_limits) if joint_limits is not None else None
 
         st = _Run(run)
         st.contacts = contact_list
@@ -636,11 +484,11 @@ class Recorder:
             self._chunk_bytes += 200 * (3 + len(controllers))
             if contact_list:
                 self._flush_chunk()
-                w.add_metadata(f"run/{run}/contacts", _contacts_metadata(contact_list))
+                w.add_metadata(f"run/{run}/contacts", contacts_metadata(contact_list))
             for c, task_list in task_map.items():
                 st.ctrl[c][1].set_tasks(sum(t.dim for t in task_list), len(task_list))
                 self._flush_chunk()
-                w.add_metadata(f"run/{run}/tasks/{c}", _tasks_metadata(c, task_list))
+                w.add_metadata(f"run/{run}/tasks/{c}", tasks_metadata(c, task_list))
             if limits_md is not None:
                 self._flush_chunk()
                 w.add_metadata(f"run/{run}/joint_limits", limits_md)
@@ -819,7 +667,7 @@ class Recorder:
         ``wbc.completed`` (``"true"``, or ``"false"`` with ``completed=False`` for a run that
         was interrupted), and flush the file to disk."""
         st = self._get_run(run)
-        data = _check_str_dict("summary", summary)
+        data = check_str_dict("summary", summary)
         self._end_run(st, data, completed=bool(completed), reason=None if completed else "interrupted")
 
     def _end_run(self, st: _Run, data: dict[str, str], *, completed: bool, reason: str | None = None) -> None:
