@@ -122,6 +122,7 @@ default infeasibility test (eps_primal_inf = 1e-4 on the scaled problem) can be 
 feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum). The caps bound
 its time (an uncapped recheck of one hostile input ran 2.5 million inner iterations, 38 s)."""
 
+
 class ContactQPController(QPControllerBase):
     """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
 
