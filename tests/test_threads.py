@@ -161,3 +161,38 @@ def test_set_blas_thread_counts_sets_each_library(two_threads):
     assert set(_counts()) == {2}
     with pytest.raises(ValueError, match="BLAS libraries are loaded"):
         set_blas_thread_counts([1] * (n + 1))
+
+
+def test_no_switch_to_the_compiled_guard_while_a_python_block_is_open(two_threads, monkeypatch):
+    import sys
+
+    """A scan (here through blas_thread_counts, after an import) while a block is open on the
+    Python path does not switch the mode: the block's exit restores the counts, and the next
+    guarded call, after another import, returns."""
+    monkeypatch.setattr(threads, "_set_local_address", lambda lib, get: None)
+    _import_a_new_module(monkeypatch)
+    cm = single_blas_thread()
+    cm.__enter__()
+    try:
+        assert not threads._use_compiled and threads._depth == 1
+        monkeypatch.undo()  # the call is back; a scan now could configure the compiled guard
+        _import_a_new_module(monkeypatch)
+        _import_a_new_module(monkeypatch)  # (undo removed the first one: the count must change)
+        assert threads._scanned_modules != len(sys.modules)
+        assert blas_thread_counts() == [1] * len(_counts())
+        assert not threads._use_compiled  # not while the Python block is open
+    finally:
+        cm.__exit__(None, None, None)
+    assert set(_counts()) == {2} and threads._depth == 0
+    done = threading.Event()
+
+    def later():
+        with single_blas_thread():
+            pass
+        done.set()
+
+    _import_a_new_module(monkeypatch)
+    t = threading.Thread(target=later, daemon=True)
+    t.start()
+    assert done.wait(60), "the next guarded call did not return"
+    assert set(_counts()) == {2}

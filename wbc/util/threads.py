@@ -94,11 +94,12 @@ def _blas_libraries() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
     """(get, set) of each loaded BLAS library, rescanned when modules were imported since the
     last scan. A scan also decides where entry and exit run: in the compiled guard where every
     library has a set-and-return-previous call, here otherwise. That switch is made only while
-    no compiled block is open (:func:`wbc.util._blas_guard.configure` and ``disable`` refuse
-    otherwise); the scan is then retried at the next call. Called with ``_lock`` held."""
+    no block is open on either path (no scan while the Python path's depth is above 0;
+    :func:`wbc.util._blas_guard.configure` and ``disable`` refuse while a compiled block is open);
+    the scan is then retried at the next call. Called with ``_lock`` held."""
     global _libraries, _scanned_modules, _use_compiled
-    if len(sys.modules) == _scanned_modules:
-        return _libraries
+    if len(sys.modules) == _scanned_modules or _depth != 0:
+        return _libraries  # up to date, or a block on the Python path is open: not now
     from threadpoolctl import ThreadpoolController
 
     libs = [lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"]
@@ -116,38 +117,43 @@ def _blas_libraries() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
     return _libraries
 
 
-def _enter() -> None:
+def _enter() -> bool:
+    """Open a block; True when it was opened in the compiled guard (pass it to :func:`_exit`)."""
     if _use_compiled and _compiled.enter(len(sys.modules)):
-        return
-    _enter_python()
+        return True
+    return _enter_python()
 
 
-def _enter_python() -> None:
+def _enter_python() -> bool:
     """Entry when the compiled guard is not in use, or refused (modules were imported since its
     scan and none of its blocks is open): rescan, then enter where the scan says."""
     global _depth, _scanned_modules
     with _lock:
-        while True:
+        while _use_compiled or _depth == 0:
             if _depth == 0:
                 _blas_libraries()
             if not _use_compiled:
                 break
+            # while the compiled guard is in use no Python-path block is open (_depth == 0): a
+            # refusal means modules were imported since its scan, or since this one
             if _compiled.enter(len(sys.modules)):
-                return
-            _scanned_modules = -1  # refused after the scan: scan again (it then configures)
+                return True
+            _scanned_modules = -1  # scan again (it then configures, or a compiled block is open)
         _depth += 1
         if _depth > 1:
-            return
+            return False
         for get, put in _libraries:
             n = get()
             if n is not None and n != 1:
                 _saved.append((put, n))
                 put(1)
+        return False
 
 
-def _exit() -> None:
+def _exit(compiled: bool) -> None:
+    """Close the block :func:`_enter` opened (``compiled``: its return value)."""
     global _depth
-    if _use_compiled:  # the mode changes only at a scan, with no block open in either
+    if compiled:
         _compiled.leave()
         return
     with _lock:
@@ -166,11 +172,11 @@ def single_blas_thread() -> Iterator[None]:
     Reentrant; the process-wide BLAS setting is shared by all Python threads, so the count is
     restored when the last thread inside a guarded block leaves it.
     """
-    _enter()
+    compiled = _enter()
     try:
         yield
     finally:
-        _exit()
+        _exit(compiled)
 
 
 def blas_single_threaded(func: F) -> F:
@@ -178,11 +184,11 @@ def blas_single_threaded(func: F) -> F:
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        _enter()
+        compiled = _enter()
         try:
             return func(*args, **kwargs)
         finally:
-            _exit()
+            _exit(compiled)
 
     return wrapper  # type: ignore[return-value]
 
