@@ -1022,3 +1022,45 @@ def test_malformed_contacts_metadata_is_a_clear_error(tmp_path, bad):
         read_recording(path)
     text = inspect_recording(path)  # inspect still describes the file
     assert "qp: 1 steps" in text
+
+
+def test_a_ctrl_c_during_close_is_delivered_after_the_file_is_final(tmp_path):
+    """SIGINT between the summaries of two runs in close(): the file is still finalized (both
+    summaries, the footer) before it gets its name, and the KeyboardInterrupt comes after."""
+    import os
+    import signal
+
+    out = tmp_path / "r.mcap"
+    rec = Recorder(out, urdf_text=chain_urdf(4), metadata={})
+    for run in ("a", "b"):
+        rec.begin_run(run, joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+        for k in range(50):
+            rec.write_step(run, k * 1e-3, **step_values(0, k))
+    end_run = rec._end_run
+
+    def end_run_then_ctrl_c(*args, **kwargs):
+        end_run(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    rec._end_run = end_run_then_ctrl_c
+    with pytest.raises(KeyboardInterrupt):
+        rec.close()
+    assert out.exists() and not rec.partial_path.exists()
+    r = read_recording(out)
+    assert r.complete and set(r.runs) == {"a", "b"}
+    assert all(x.summary.get("wbc.completed") == "false" for x in r.runs.values())
+
+
+def test_an_unexpected_error_in_close_leaves_the_data_under_the_partial_name(tmp_path):
+    out = tmp_path / "r.mcap"
+    rec = Recorder(out, urdf_text=chain_urdf(4), metadata={})
+    rec.begin_run("a", joint_names=["j1", "j2", "j3"], controllers=CONTROLLERS)
+    rec.write_step("a", 0.0, **step_values(0, 0))
+
+    def finish():
+        raise RuntimeError("not an OSError")
+
+    rec._writer.finish = finish
+    with pytest.raises(RuntimeError, match="not an OSError"):
+        rec.close()
+    assert not out.exists() and rec.partial_path.exists()  # never half-written under its name

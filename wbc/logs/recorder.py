@@ -340,7 +340,7 @@ class Recorder:
             pass
 
     def _on_sigint(self, signum: int, frame: Any) -> None:
-        if self._critical:
+        if self._critical or self._closing:
             self._pending_signal = (signum, frame)
             return
         self._prev_sigint(signum, frame)
@@ -705,6 +705,7 @@ class Recorder:
         self._closed = True
         self._closing = True  # a SIGINT from here on is delivered after the file is final
         error: BaseException | None = None
+        finished = False  # the footer is written and synced: only then does the file get its name
         try:
             for st in list(self._runs.values()):
                 try:
@@ -716,6 +717,7 @@ class Recorder:
             self._writer.finish()
             self._fh.flush()
             os.fsync(self._fh.fileno())
+            finished = True
         except OSError as e:
             error = error or RecordingError(
                 f"finalizing {str(self._out.partial)!r} failed: {e.strerror or e}"
@@ -726,7 +728,7 @@ class Recorder:
                 self._out.release()
             except OutputError as e:
                 error = error or e
-            if error is None and not self._failed:
+            if finished and error is None and not self._failed:
                 try:
                     self.path = self._out.commit()  # the finalized file gets its name
                 except OutputError as e:
