@@ -224,6 +224,7 @@ def test_a_recorded_run_is_a_complete_mcap_with_its_sweep_values(tmp_path: Path)
     assert row["status"] == "ok", row["error"]
     path = Path(row["recording"])
     assert path == tmp_path / f"{spec.hash}.mcap" and not list(tmp_path.glob("*.tmp"))
+    assert not list(tmp_path.glob("*.partial"))
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
@@ -292,3 +293,19 @@ def test_a_controller_the_scenario_cannot_run_is_refused_with_the_line():
     assert "'generalized_transpose' cannot run scenario 'humanoid_standing_push'" in str(info.value)
     assert "not defined" in str(info.value)
     assert parse_sweep(text.replace(', "generalized_transpose"', ', "wholebody"')).runs()
+
+
+def test_a_run_retried_after_a_kill_records_beside_what_the_killed_one_left(tmp_path: Path):
+    """A killed run leaves <hash>.mcap.partial (and an older version a <hash>.mcap.tmp): the retry
+    records <hash>.mcap all the same, and keeps the killed run's data."""
+    from wbc.util.outputs import partial_path
+
+    sweep = parse_sweep(SWEEP.replace("[1.0, 1.5, 2.0]", "[1.5]"))
+    spec = sweep.runs()[0]
+    final = tmp_path / f"{spec.hash}.mcap"
+    partial_path(final).write_bytes(b"left by a killed run")
+    final.with_suffix(".mcap.tmp").write_bytes(b"left by an older version")
+    row = run_one(spec, str(tmp_path))
+    assert row["status"] == "ok", row["error"]
+    assert Path(row["recording"]) == final and final.stat().st_size > 1000
+    assert partial_path(final).read_bytes() == b"left by a killed run"

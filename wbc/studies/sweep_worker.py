@@ -87,14 +87,16 @@ def _simulate(spec: RunSpec, record_dir: str | None) -> dict[str, Any]:
         path = Path(record_dir) / f"{spec.hash}.mcap"
         meta = run_metadata(scenario, spec.seed, [spec.controller])
         meta["sweep"] = {"run": spec.hash, "point": str(spec.point), "params": json.dumps(spec.params)}
-        tmp = path.with_suffix(".mcap.tmp")
+        # the Recorder writes <hash>.mcap.partial and names it <hash>.mcap when final; a run
+        # retried after an error replaces its earlier recording
+        rec = Recorder(path, urdf_text=setup.robot.urdf_text or "", metadata=meta, overwrite=True)
         try:
-            with Recorder(tmp, urdf_text=setup.robot.urdf_text or "", metadata=meta) as rec:
+            with rec:
                 metrics = simulate(setup, spec.controller, recorder=rec, run_name=spec.controller)
         except BaseException:
-            tmp.unlink(missing_ok=True)  # a failed run leaves no half recording
+            path.unlink(missing_ok=True)  # a failed run leaves no half recording
+            rec.partial_path.unlink(missing_ok=True)
             raise
-        os.replace(tmp, path)
         out["recording"] = str(path)
     for name, _ in METRIC_COLUMNS:
         out[name] = getattr(metrics, name)
