@@ -412,6 +412,9 @@ def test_recorder_round_trips_task_series_and_limit_counts(tmp_path):
         ({"qp": [TaskInfo("a", "force", 3, components=("x",))]}, None, None, "components must be 3"),
         ({"qp": ["hand"]}, None, None, "TaskInfo objects"),
         (None, "limits", None, "JointLimitInfo"),
+        ({"qp": [TaskInfo("a", "force", 3, level="high")]}, None, None, "level must be an int"),
+        ({"qp": [TaskInfo("a", "force", 3, tracking_unit=None)]}, None, None, "tracking_unit must be"),
+        (None, replace(LIMITS, upper=LIMITS.upper[:-1]), None, "one per joint"),
         (TASKS, None, {"task_desired": np.zeros(4)}, "has 4 values; its tasks have 5"),
         (TASKS, None, {"task_tracking_error": np.zeros(5)}, "has 5 values; its tasks have 2"),
         (None, None, {"task_desired": np.zeros(5)}, "begun without tasks"),
@@ -428,6 +431,15 @@ def test_recorder_refuses_bad_task_and_limit_input(tmp_path, tasks, limits, samp
                 rec.begin_run(
                     "qp", joint_names=names, controllers=CONTROLLERS, tasks=tasks, joint_limits=limits
                 )
+            rec.begin_run("qp", joint_names=names, controllers=CONTROLLERS)  # the refusal left no trace
+            rec.write_step("qp", 0.0, **step_values(0, 0))
+            rec.end_run("qp", {})
+            rec.close()
+            from mcap.reader import make_reader
+
+            with open(path, "rb") as fh:
+                topics = [c.topic for c in make_reader(fh).get_summary().channels.values()]
+            assert len(topics) == len(set(topics)), topics  # no channels of the refused begin_run
             return
         rec.begin_run("qp", joint_names=names, controllers=CONTROLLERS, tasks=tasks, joint_limits=limits)
         vals = step_values(0, 0)

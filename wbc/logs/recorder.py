@@ -447,6 +447,7 @@ class Recorder:
         contact_list = check_contacts(contacts)
         rows = sum(d for _, d, _ in contact_list) if contact_list else None
         task_map = check_tasks(tasks, controllers)
+        tasks_md = {c: tasks_metadata(c, task_list) for c, task_list in task_map.items()}
         limits_md = joint_limits_metadata(joint_limits) if joint_limits is not None else None
 
         st = _Run(run)
@@ -488,7 +489,7 @@ class Recorder:
             for c, task_list in task_map.items():
                 st.ctrl[c][1].set_tasks(sum(t.dim for t in task_list), len(task_list))
                 self._flush_chunk()
-                w.add_metadata(f"run/{run}/tasks/{c}", tasks_metadata(c, task_list))
+                w.add_metadata(f"run/{run}/tasks/{c}", tasks_md[c])
             if limits_md is not None:
                 self._flush_chunk()
                 w.add_metadata(f"run/{run}/joint_limits", limits_md)

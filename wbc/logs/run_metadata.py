@@ -120,6 +120,13 @@ def check_tasks(tasks: Any, controllers: Sequence[str]) -> dict[str, list[TaskIn
                 raise InvalidInputError(f"task {t.name!r}: kind must be 'force' or 'motion', got {t.kind!r}")
             if isinstance(t.dim, bool) or not isinstance(t.dim, (int, np.integer)) or t.dim < 0:
                 raise InvalidInputError(f"task {t.name!r}: dim must be an int >= 0, got {t.dim!r}")
+            if isinstance(t.level, bool) or not isinstance(t.level, (int, np.integer)) or t.level < 0:
+                raise InvalidInputError(f"task {t.name!r}: level must be an int >= 0, got {t.level!r}")
+            for what in ("type", "tracking_unit"):
+                if not isinstance(getattr(t, what), str):
+                    raise InvalidInputError(
+                        f"task {t.name!r}: {what} must be a string, got {getattr(t, what)!r}"
+                    )
             for what in ("components", "units"):
                 vals = getattr(t, what)
                 if len(vals) not in (0, t.dim) or not all(isinstance(x, str) for x in vals):
@@ -163,6 +170,17 @@ def joint_limits_metadata(info: JointLimitInfo) -> dict[str, str]:
     """The record ``run/<run>/joint_limits``: the joints checked, their limits and tolerances."""
     if not isinstance(info, JointLimitInfo):
         raise InvalidInputError(f"joint_limits must be a JointLimitInfo, got {info!r}")
+    n_pos, n_vel = len(info.position_joints), len(info.velocity_joints)
+    if len(info.lower) != n_pos or len(info.upper) != n_pos or len(info.velocity) != n_vel:
+        raise InvalidInputError(
+            f"joint_limits: {n_pos} position joints with {len(info.lower)} lower and {len(info.upper)} "
+            f"upper limits, {n_vel} velocity joints with {len(info.velocity)} limits (one per joint)"
+        )
+    try:
+        for x in (info.position_tolerance, info.velocity_tolerance, *info.lower, *info.upper, *info.velocity):
+            float(x)
+    except (TypeError, ValueError) as e:
+        raise InvalidInputError(f"joint_limits: limits and tolerances must be numbers ({e})") from None
     return {
         "position": json.dumps(
             [
