@@ -151,6 +151,21 @@ def test_wbc_bench_fuzz_end_to_end(tmp_path, monkeypatch, capsys):
     assert app.main(["--fuzz", "2", "--fuzz-cases", "qp:two_mass", "--out-dir", str(tmp_path)]) == 0
     assert len(list(tmp_path.glob("bench-fuzz-*.json"))) == 2
     assert app.main(["--fuzz", "2", "--fuzz-cases", "nonsense"]) == 2
+    capsys.readouterr()
+    # a report path that cannot be written is refused before the run, not after it
+    calls = []
+    from wbc.bench import fuzz as fuzz_module
+
+    monkeypatch.setattr(fuzz_module, "run_fuzz", lambda *a, **k: calls.append(a) or [])
+    assert app.main(["--fuzz", "2", "--fuzz-cases", "qp:two_mass", "--json", str(tmp_path)]) == 2
+    assert not calls and "error:" in capsys.readouterr().err
+    # a replay of a file that is not a fuzz report: one line, exit 2
+    assert app.main(["--fuzz-replay", str(tmp_path / "absent.json")]) == 2
+    (tmp_path / "other.json").write_text('{"results": [{"case": "qp:two_mass"}]}')
+    assert app.main(["--fuzz-replay", str(tmp_path / "other.json")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read the fuzz report" in err and "malformed fuzz report entry" in err
+    assert "Traceback" not in err
     # the sub-command's options survive the namespace round trip of ``wbc bench``
     args = cli.build_parser().parse_args(["bench", "--fuzz", "--quick", "--fuzz-cases", "qp:two_mass"])
     assert cli_bench._argv_from(args)[:2] == ["--quick", "--fuzz"]

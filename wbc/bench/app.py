@@ -373,6 +373,10 @@ def _main_fuzz(args: argparse.Namespace, cfg: BenchConfig) -> int:
             print(fuzz.format_replay(rows))
             return 0
         n = args.fuzz or (QUICK_N if cfg.quick else DEFAULT_N)
+        if cfg.json_path is not None:  # refused now, not after a run of hours
+            from wbc.util.outputs import check_output
+
+            check_output(cfg.json_path, replace=True, what="fuzz report")
         machine = machine_info()
         t0 = time.perf_counter()
         results = fuzz.run_fuzz(n, cfg.seed, cases, log=log)
@@ -389,9 +393,13 @@ def _main_fuzz(args: argparse.Namespace, cfg: BenchConfig) -> int:
     doc = fuzz.fuzz_document(results, config, machine)
     print(fuzz.format_fuzz(doc["results"]))
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = write_doc(
-        doc, cfg.json_path or cfg.out_dir / f"bench-fuzz-{stamp}.json", unique=cfg.json_path is None
-    )
+    try:
+        path = write_doc(
+            doc, cfg.json_path or cfg.out_dir / f"bench-fuzz-{stamp}.json", unique=cfg.json_path is None
+        )
+    except WbcError as exc:
+        print(f"wbc bench: error: {exc}", file=sys.stderr)
+        return 2
     print(f"\nJSON: {path}")
     return 0
 

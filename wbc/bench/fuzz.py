@@ -599,18 +599,35 @@ def replay(doc: dict[str, Any] | str | Path, cases: Sequence[str] = ()) -> list[
         status.
     """
     if not isinstance(doc, dict):
-        doc = json.loads(Path(doc).read_text())
+        try:
+            doc = json.loads(Path(doc).read_text())
+        except (OSError, ValueError) as exc:
+            raise InvalidInputError(f"cannot read the fuzz report {str(doc)!r}: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("results"), list):
+        raise InvalidInputError("not a fuzz report (wbc bench --fuzz JSON): no 'results' list")
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for s in doc.get("results", []):
             if "skipped" in s or (cases and s["case"] not in cases):
                 continue
-            case = case_by_name(s["case"])
-            for w in s["worst"]:
+            try:
+                case = case_by_name(s["case"])
+                worst = list(s["worst"])
+                inputs = [(w, FuzzInput.from_json(w["input"])) for w in worst]
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InvalidInputError(f"malformed fuzz report entry {str(s)[:80]!r}: {exc!r}") from None
+            for w, x in inputs:
                 setup = build_case(case)
-                x = FuzzInput.from_json(w["input"])
                 ctrl = setup.controllers.get(x.limit_scale) or setup.controllers[1.0]
+                moderate = FuzzInput(
+                    setup.stance if setup.stance is not None else setup.robot.neutral(),
+                    np.zeros(setup.robot.nv),
+                    np.ones(setup.m),
+                    None,
+                )
+                for _ in range(WARMUP):  # as in the fuzz run: first-call costs not counted
+                    timed_call(ctrl, moderate)
                 if w.get("previous") is not None:
                     timed_call(ctrl, FuzzInput.from_json(w["previous"]))
                 r = timed_call(ctrl, x)

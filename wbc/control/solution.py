@@ -128,6 +128,10 @@ class SolutionBase:
             self._force = self._force()
         return self._force
 
+    @force.setter
+    def force(self, value: np.ndarray) -> None:
+        self._force = value
+
     @property
     def success(self) -> bool:
         """True when the QP was solved (``status == "solved"``) and ``tau`` is its optimum."""
