@@ -12,9 +12,10 @@ run estimates each). The ratios default / one thread of the median and the p99 a
 library is as fast as it is with the variable when they stay near 1 (targets: median ≤ 1.2, p99 ≤
 1.5).
 
-The same estimator applied to two identical environments shows how far apart such ratios fall by
-noise alone: the **A/A control** compares the best of the first half of the one-thread runs with
-the best of the second half. A default/one-thread ratio within the control's spread is noise; the
+Two identical environments show how far apart such ratios fall by noise alone: the **A/A
+control** compares the best of the odd one-thread runs with the best of the even ones (best of 2
+against best of 2: half the runs of the main ratio's sides, so its spread is somewhat wider than
+the main ratio's noise). A default/one-thread ratio within the control's spread is noise; the
 BLAS worker ticks (the default child's other threads' CPU time) show directly whether BLAS left the
 calling thread. The **in-process** comparison removes the process-to-process part of the noise:
 the default child times each row again, interleaved per state, with its BLAS thread counts as
@@ -37,7 +38,8 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
 TARGET_MEDIAN_RATIO = 1.2
 TARGET_P99_RATIO = 1.5
 ROUNDS = 4
-"""Runs of each environment (even: the A/A control splits the one-thread runs in halves)."""
+"""Runs of each environment (even: the A/A control splits the one-thread runs in two interleaved
+halves)."""
 IN_PROCESS_REPEATS = 3
 """Controllers per side of the in-process comparison (a state's time: the least of its repeats)."""
 
@@ -208,9 +210,8 @@ def bench_default_env(
             runs[label].append({(r["robot"], r["controller"]): r for r in out["rows"]})
             if in_process:
                 inproc = {(r["robot"], r["controller"]): r.get("in_process") for r in out["rows"]}
-    half = ROUNDS // 2
     best_one, best_default = _best(runs["one"]), _best(runs["default"])
-    control_a, control_b = _best(runs["one"][:half]), _best(runs["one"][half:])
+    control_a, control_b = _best(runs["one"][0::2]), _best(runs["one"][1::2])  # interleaved halves
     rows = []
     for key, one in best_one.items():
         dflt = best_default.get(key)
@@ -260,8 +261,8 @@ def bench_default_env(
 
 
 def _best(runs: list[dict[tuple[str, str], dict[str, Any]]]) -> dict[tuple[str, str], dict[str, Any]]:
-    """Per row, the least median and the least p99 over ``runs`` (each statistic separately), with
-    the worker ticks of the run of the least median."""
+    """Per row, the least median and the least p99 over ``runs`` (each statistic separately), and
+    the most BLAS worker ticks of any of the runs."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for run in runs:
         for key, r in run.items():
@@ -270,7 +271,7 @@ def _best(runs: list[dict[tuple[str, str], dict[str, Any]]]) -> dict[tuple[str, 
                 out[key] = dict(r)
                 continue
             if r["median_us"] < old["median_us"]:
-                old.update(median_us=r["median_us"], worker_ticks=r.get("worker_ticks", -1))
+                old["median_us"] = r["median_us"]
             old["p99_us"] = min(old["p99_us"], r["p99_us"])
             old["worker_ticks"] = max(old.get("worker_ticks", -1), r.get("worker_ticks", -1))
     return out
