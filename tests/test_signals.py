@@ -183,6 +183,27 @@ print(json.dumps({str(k): v for k, v in seen.items()}))
 """
 
 
+def test_a_compiled_module_interrupted_while_it_loads_ends_with_one_line():
+    """A signal while a compiled module initialises surfaces as an ImportError whose cause is the
+    KeyboardInterrupt (seen: SciPy's HiGHS wrapper): still one line and 128 + the signal."""
+    code = (
+        "import wbc.util.signals as s\n"
+        "s._received = 2\n"
+        "try:\n"
+        "    raise KeyboardInterrupt\n"
+        "except KeyboardInterrupt as e:\n"
+        "    err = ImportError('initialization failed')\n"
+        "    err.__cause__ = e\n"
+        "s._startup_excepthook(ImportError, err, None)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=TIMEOUT)
+    assert res.returncode == 128 + signal.SIGINT, res.stderr
+    assert res.stderr.strip() == "wbc: interrupted"
+    other = code.replace("err.__cause__ = e", "pass")  # an ImportError of its own: a traceback
+    res = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True, timeout=TIMEOUT)
+    assert "ImportError: initialization failed" in res.stderr
+
+
 def test_the_stop_handlers_are_installed_before_anything_else_is_imported():
     """The first thing ``import wbc`` does in the ``wbc`` command: the handlers, with nothing but
     the signal module and the three small modules on the way loaded first (not NumPy,

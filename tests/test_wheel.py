@@ -50,7 +50,8 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
     listed = {line.split()[0] for line in scenarios.splitlines()[2:] if line.strip()}
     assert shipped <= listed
     demo = (out / "demo.out").read_text()
-    rows = {line.split()[0]: line.split() for line in demo.splitlines() if line[:1].isalpha()}
+    first_table = demo.split("\n\n")[0]  # the metrics table (the joint-limit table follows)
+    rows = {line.split()[0]: line.split() for line in first_table.splitlines() if line[:1].isalpha()}
     assert {"generalized_transpose", "ideal", "qp"} <= set(rows)
     assert rows["ideal"][4] == "1"  # |F|/|Fd| of the ideal mapping: the force asked for
     recording = next((out / "logs").glob("space_arm_reach-compare-*.mcap"))

@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from wbc.exceptions import WbcError
 
@@ -226,6 +225,8 @@ def _fit(grad, scale, free, beta_free, rows: _Rows, xhx: float, gx: float, xmax:
         unit = cols / norms
         system = np.vstack((perp(unit), np.diag(rows.rel_slack)))
         rhs = np.concatenate((-perp(r0), np.zeros(n)))
+        from scipy.optimize import lsq_linear  # (on first check: scipy.optimize takes ~0.1 s to load)
+
         y = np.maximum(lsq_linear(system, rhs, bounds=(0.0, np.inf), method="bvls", tol=1e-14).x, 0.0)
         res = r0 + unit @ y
         z = y * s / norms

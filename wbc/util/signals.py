@@ -76,7 +76,11 @@ def _startup_excepthook(exc_type: type[BaseException], exc: BaseException, tb: o
     """A stop signal before the command's own handling (while the modules load): one line, and
     exit 128 + the signal number, as the command exits once running (the interpreter would exit
     by re-raising SIGINT: status -2 whatever the signal was)."""
-    if issubclass(exc_type, KeyboardInterrupt):
+    interrupted = issubclass(exc_type, KeyboardInterrupt) or (
+        # a compiled module's initialisation interrupted by the signal: its ImportError carries it
+        _received is not None and issubclass(exc_type, ImportError) and _caused_by_interrupt(exc)
+    )
+    if interrupted:
         try:
             print(signal_message(_received), file=sys.stderr, flush=True)
         except (OSError, ValueError):
@@ -89,6 +93,16 @@ def _startup_excepthook(exc_type: type[BaseException], exc: BaseException, tb: o
             os._exit(128 + int(_received))
         return
     sys.__excepthook__(exc_type, exc, tb)
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in ``exc``'s chain of causes and contexts."""
+    seen = 0
+    while exc is not None and seen < 50:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
 
 
 def install_handlers() -> None:
