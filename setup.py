@@ -22,21 +22,22 @@ class OptionalBuildExt(build_ext):
         try:
             super().run()
         except Exception as exc:  # noqa: BLE001 - any compiler failure: the pure-Python path
-            self._warn(exc)
+            self._warn("wbc._fused and wbc.util._blas_guard", exc)
 
     def build_extension(self, ext):
         try:
             super().build_extension(ext)
         except Exception as exc:  # noqa: BLE001
-            self._warn(exc)
+            self._warn(ext.name, exc)
 
     @staticmethod
-    def _warn(exc):
-        print(
-            f"wbc: the compiled core wbc._fused did not build ({exc}); installing the "
-            "pure-Python path (about 2x slower per control step)",
-            file=sys.stderr,
+    def _warn(name, exc):
+        what = (
+            "the BLAS thread guard's entry and exit run in Python (about 1 µs more per guarded call)"
+            if name == "wbc.util._blas_guard"
+            else "installing the pure-Python path (about 2x slower per control step)"
         )
+        print(f"wbc: the compiled extension {name} did not build ({exc}); {what}", file=sys.stderr)
 
 
 extensions = [

@@ -359,7 +359,7 @@ class FuzzResult:
 
     def by_path(self) -> dict[str, dict[str, Any]]:
         """Per code path: calls, CPU median / max (ms), calls over the bound, the share of the
-        path's CPU time spent in the backend (or active-set) solve, the most iterations."""
+        path's wall time spent in the backend (or active-set) solve, the most iterations."""
         out: dict[str, dict[str, Any]] = {}
         paths = np.array(self.paths, dtype=object)
         for p in sorted(set(self.paths), key=lambda p: -int((paths == p).sum())):

@@ -101,7 +101,7 @@ def check_positive(**values) -> None:
     for name, value in values.items():
         if (
             isinstance(value, bool)
-            or not isinstance(value, (int, float, np.floating))
+            or not isinstance(value, (int, float, np.floating, np.integer))
             or not np.isfinite(value)
             or value <= 0
         ):
