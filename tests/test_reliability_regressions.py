@@ -158,6 +158,7 @@ def test_unlimited_joints_give_no_runtime_warning():
         make_controller("ideal", arm, task).command(terms, v, np.array([1.0, 0.0, 0.0]))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("mkfifo") is None, reason="no mkfifo")
 def test_inspect_a_fifo_does_not_hang(tmp_path):
     """wbc/log_reader.py (_read_bytes): `open(path).read()` on a FIFO with no writer blocks
@@ -171,6 +172,7 @@ def test_inspect_a_fifo_does_not_hang(tmp_path):
     assert res.returncode == 2 and res.stderr.startswith("wbc: error:")
 
 
+@pytest.mark.slow
 def test_inspect_an_endless_device_is_refused():
     """wbc/log_reader.py (_read_bytes): `wbc inspect /dev/zero` reads until memory runs out;
     under a 4 GB address-space limit it ends in a MemoryError traceback (exit 1)."""

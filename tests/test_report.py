@@ -41,6 +41,7 @@ def test_folder_layout(report):
     assert names == sorted(["report.md", "metrics.csv", *(f"{k}.png" for k in IMAGES)])
 
 
+@pytest.mark.slow
 def test_pngs_show_the_data(report):
     from wbc.viz.series import CONTROLLER_COLORS
 

@@ -183,6 +183,7 @@ print(json.dumps({str(k): v for k, v in seen.items()}))
 """
 
 
+@pytest.mark.slow
 def test_a_compiled_module_interrupted_while_it_loads_ends_with_one_line():
     """A signal while a compiled module initialises surfaces as an ImportError whose cause is the
     KeyboardInterrupt (seen: SciPy's HiGHS wrapper): still one line and 128 + the signal."""

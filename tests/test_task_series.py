@@ -307,6 +307,7 @@ def _limit_violations(robot, q, v):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("limits", [False, True])
 def test_joint_limit_violations_are_counted_and_recorded(tmp_path, capsys, limits):
     """fixed_arm_gravity_limits for 0.9 s: with ``joint_limits = false`` the reach drives joint4
