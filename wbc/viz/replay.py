@@ -44,24 +44,30 @@ import numpy as np
 from wbc.exceptions import InvalidInputError, InvalidRecordingError, RecordingError
 from wbc.util.outputs import check_output, create_output
 from wbc.viz.meshes import MeshResolver, load_mesh, read_attachments
+from wbc.viz.replay_plots import (
+    build_blueprint,
+    esc,
+    log_plots,
+    time_cols,
+)
 from wbc.viz.series import (
     APPLICATION_ID,
     DESIRED_FORCE_COLOR,
-    LIMIT_COLOR,
-    PANELS,
     TARGET_COLOR,
-    TIMELINE,
     RunSeries,
     Series,
-    contact_names,
     extract_series,
-    joint_label,
-    line_width,
     load_recording,
     task_vectors,
 )
-from wbc.viz.task_views import log_task_plots, task_tab
-from wbc.viz.urdf_visuals import Visual, finite_points, link_order, parse_urdf_visuals, world_points
+from wbc.viz.task_views import log_task_plots
+from wbc.viz.urdf_visuals import (
+    Visual,
+    finite_points,
+    link_order,
+    parse_urdf_visuals,
+    world_points,
+)
 
 __all__ = ["ReplayResult", "build_blueprint", "default_rrd_path", "write_rrd"]
 
@@ -120,12 +126,6 @@ def _tint(ctrl: tuple[int, int, int], rgba: tuple[float, ...] | None) -> tuple[i
     return tuple(int(min(255, round(c * k + (255 - c) * max(lum - 0.8, 0.0)))) for c in ctrl)  # type: ignore[return-value]
 
 
-def _esc(name: str) -> str:
-    import rerun as rr
-
-    return rr.escape_entity_path_part(name)
-
-
 def _link_paths(run: Any, prefix: str) -> dict[str, str]:
     names = list(run.link_names)
     paths: dict[str, str] = {}
@@ -133,7 +133,7 @@ def _link_paths(run: Any, prefix: str) -> dict[str, str]:
         nm = names[i]
         parent = run.link_parents.get(nm)
         base = paths.get(parent, prefix)  # type: ignore[arg-type]
-        paths[nm] = f"{base}/{_esc(nm)}"
+        paths[nm] = f"{base}/{esc(nm)}"
     return paths
 
 
@@ -204,10 +204,6 @@ def _layout_sentence(layout: str, offsets: Mapping[str, Sequence[float]]) -> str
         return "Robots at their recorded poses (overlaid)."
     shifts = ", ".join(f"{r} {'/'.join(f'{x:+.2f}' for x in o)}" for r, o in offsets.items())
     return f"Robots side by side, shifted for display only (x/y/z offsets in m: {shifts})."
-
-
-def _time_cols(rr: Any, t: np.ndarray) -> list[Any]:
-    return [rr.TimeColumn(TIMELINE, duration=np.asarray(t, dtype=np.float64))]
 
 
 def write_rrd(
@@ -319,9 +315,19 @@ def write_rrd(
         for run in recording.runs.values():
             rs = next(r for r in series.runs if r.run == run.name)
             skipped += _log_run(
-                rr, rec, run, rs, series, visuals, offsets[run.name], scale, size, entity_paths, meshes
+                rr,
+                rec,
+                run,
+                rs,
+                series,
+                visuals,
+                offsets[run.name],
+                scale,
+                size,
+                entity_paths,
+                meshes,
             )
-        _log_plots(rr, rec, series, entity_paths)
+        log_plots(rr, rec, series, entity_paths)
         log_task_plots(rr, rec, series, entity_paths)
         rec.log(
             "/legend",
@@ -388,10 +394,10 @@ def _log_run(
     meshes: _Meshes | None = None,
 ) -> int:
     """Robot, task and arrows of one run. Returns the number of visuals not drawn."""
-    base = f"/world/{_esc(run.name)}"
+    base = f"/world/{esc(run.name)}"
     color = rs.color
     n = run.n_steps
-    times = _time_cols(rr, rs.time)
+    times = time_cols(rr, rs.time)
     rec.log(base, rr.Transform3D(translation=offset), static=True)
     entity_paths.append(base)
 
@@ -411,7 +417,9 @@ def _log_run(
         path = paths[nm]
         if n:
             rec.send_columns(
-                path, indexes=times, columns=rr.Transform3D.columns(translation=tr[:, i], quaternion=ro[:, i])
+                path,
+                indexes=times,
+                columns=rr.Transform3D.columns(translation=tr[:, i], quaternion=ro[:, i]),
             )
         entity_paths.append(path)
         boxes, cyls, sph = [], [], []
@@ -425,7 +433,11 @@ def _log_run(
                 sph.append(v)
             elif v.kind == "mesh" and meshes is not None and (mesh := meshes.get(v)) is not None:
                 mpath = f"{path}/mesh_{j}"
-                rec.log(mpath, rr.Transform3D(translation=v.xyz, quaternion=v.xyzw), static=True)
+                rec.log(
+                    mpath,
+                    rr.Transform3D(translation=v.xyz, quaternion=v.xyzw),
+                    static=True,
+                )
                 rec.log(
                     mpath,
                     rr.Mesh3D(
@@ -486,12 +498,24 @@ def _log_run(
     ee = rs.ee_position
     good = np.isfinite(ee).all(axis=1)
     radius = 0.004 * max(size, 1.0)  # of lines and points, m
-    rec.log(f"{task}/ee_path", rr.LineStrips3D([ee[good]], colors=[color], radii=[radius * 0.5]), static=True)
-    rec.log(f"{task}/ee", rr.Points3D.from_fields(colors=[color], radii=[radius * 2.5]), static=True)
+    rec.log(
+        f"{task}/ee_path",
+        rr.LineStrips3D([ee[good]], colors=[color], radii=[radius * 0.5]),
+        static=True,
+    )
+    rec.log(
+        f"{task}/ee",
+        rr.Points3D.from_fields(colors=[color], radii=[radius * 2.5]),
+        static=True,
+    )
     rec.send_columns(f"{task}/ee", indexes=times, columns=rr.Points3D.columns(positions=ee))
     tgt = rs.target_position
     tgood = tgt[np.isfinite(tgt).all(axis=1)]
-    rec.log(f"{task}/target", rr.Points3D.from_fields(colors=[TARGET_COLOR], radii=[radius * 3]), static=True)
+    rec.log(
+        f"{task}/target",
+        rr.Points3D.from_fields(colors=[TARGET_COLOR], radii=[radius * 3]),
+        static=True,
+    )
     rec.send_columns(f"{task}/target", indexes=times, columns=rr.Points3D.columns(positions=tgt))
     moving = tgood.shape[0] > 1 and float(np.ptp(tgood, axis=0).max()) > 1e-9
     if moving:
@@ -509,10 +533,20 @@ def _log_run(
         static=True,
     )
     rec.send_columns(
-        f"{task}/force_desired", indexes=times, columns=rr.Arrows3D.columns(origins=ee, vectors=vd)
+        f"{task}/force_desired",
+        indexes=times,
+        columns=rr.Arrows3D.columns(origins=ee, vectors=vd),
     )
-    rec.log(f"{task}/force", rr.Arrows3D.from_fields(colors=[color], radii=[radius * 2.0]), static=True)
-    rec.send_columns(f"{task}/force", indexes=times, columns=rr.Arrows3D.columns(origins=ee, vectors=vf))
+    rec.log(
+        f"{task}/force",
+        rr.Arrows3D.from_fields(colors=[color], radii=[radius * 2.0]),
+        static=True,
+    )
+    rec.send_columns(
+        f"{task}/force",
+        indexes=times,
+        columns=rr.Arrows3D.columns(origins=ee, vectors=vf),
+    )
     top = np.asarray([0.0, 0.0, 0.0])
     pts = finite_points(world_points(run, visuals, max_steps=1))
     if pts.shape[0]:
@@ -525,204 +559,14 @@ def _log_run(
         )
     rec.log(
         f"{task}/label",
-        rr.Points3D([top], colors=[color], radii=[radius * 0.5], labels=[rs.label], show_labels=True),
+        rr.Points3D(
+            [top],
+            colors=[color],
+            radii=[radius * 0.5],
+            labels=[rs.label],
+            show_labels=True,
+        ),
         static=True,
     )
     entity_paths += [f"{task}/{x}" for x in ("ee_path", "ee", "target", "force_desired", "force", "label")]
     return skipped
-
-
-def _series_style(rr: Any, rec: Any, path: str, color: Any, name: str, width: float = 1.5) -> None:
-    rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
-
-
-def _send_scalars(rr: Any, rec: Any, path: str, t: np.ndarray, values: np.ndarray) -> None:
-    rec.send_columns(
-        path,
-        indexes=_time_cols(rr, t),
-        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-    )
-
-
-def _log_plots(rr: Any, rec: Any, series: Series, entity_paths: list[str]) -> None:
-    for i, cs in enumerate(series.controllers):
-        c = _esc(cs.controller)
-        w = line_width(i, 1.2)
-        for key, vals in (
-            ("force_ratio", cs.force_ratio),
-            ("force_angle", cs.force_angle_deg),
-            ("qp_iterations", cs.iterations),
-            ("solve_time", cs.solve_time_s * 1e3),
-        ):
-            p = f"/plots/{key}/{c}"
-            _series_style(rr, rec, p, cs.color, cs.label, w)
-            _send_scalars(rr, rec, p, cs.time, vals)
-            entity_paths.append(p)
-        for j in range(cs.tau.shape[1]):
-            p = f"/plots/torque/{_esc(joint_label(series, j))}/{c}"
-            _series_style(rr, rec, p, cs.color, cs.label, w)
-            _send_scalars(rr, rec, p, cs.time, cs.tau[:, j])
-            entity_paths.append(p)
-    # Torque limits: drawn once per joint (from the first controller; they are the robot's).
-    if series.controllers:
-        cs = series.controllers[0]
-        for j in range(cs.tau.shape[1]):
-            jp = f"/plots/torque/{_esc(joint_label(series, j))}/limits"
-            for side, vals in (("lower", cs.tau_lower[:, j]), ("upper", cs.tau_upper[:, j])):
-                if not np.isfinite(vals).any():
-                    continue
-                p = f"{jp}/{side}"
-                _series_style(rr, rec, p, LIMIT_COLOR, f"{side} limit", width=1.0)
-                _send_scalars(rr, rec, p, cs.time, np.where(np.isfinite(vals), vals, np.nan))
-                entity_paths.append(p)
-    for i, rs in enumerate(series.runs):
-        r = _esc(rs.run)
-        w = line_width(i, 1.2)
-        for key, vals in (
-            ("tracking_error", rs.tracking_error),
-            ("momentum_linear", np.linalg.norm(rs.momentum[:, :3], axis=1)),
-            ("momentum_angular", np.linalg.norm(rs.momentum[:, 3:], axis=1)),
-        ):
-            p = f"/plots/{key}/{r}"
-            _series_style(rr, rec, p, rs.color, rs.label, w)
-            _send_scalars(rr, rec, p, rs.time, vals)
-            entity_paths.append(p)
-    _log_contact_plots(rr, rec, series, entity_paths)
-
-
-def _log_contact_plots(rr: Any, rec: Any, series: Series, entity_paths: list[str]) -> None:
-    """Per contact: the normal force and ‖f_t‖/f_n of every run, μ as a grey line; per
-    controller of a contact run: its cone violation."""
-    order = {r.run: i for i, r in enumerate(series.runs)}
-    mu_done: set[str] = set()
-    for cs in series.contacts:
-        c, r = _esc(cs.contact), _esc(cs.run)
-        w = line_width(order.get(cs.run, 3), 1.2)
-        for key, vals in (
-            ("contact_normal", cs.normal),
-            ("contact_friction", cs.friction_ratio),
-            ("contact_slip", cs.slip),
-            ("contact_lift", cs.lift),
-        ):
-            if vals is None:  # slip and lift: only from plants whose contacts can move (MuJoCo)
-                continue
-            p = f"/plots/{key}/{c}/{r}"
-            _series_style(rr, rec, p, cs.color, cs.label, w)
-            _send_scalars(rr, rec, p, cs.time, vals)
-            entity_paths.append(p)
-        if math.isfinite(cs.friction) and cs.contact not in mu_done:
-            mu_done.add(cs.contact)
-            p = f"/plots/contact_friction/{c}/mu"
-            _series_style(rr, rec, p, LIMIT_COLOR, f"μ = {cs.friction:g}", width=1.0)
-            _send_scalars(rr, rec, p, cs.time, np.full(cs.time.shape, cs.friction))
-            entity_paths.append(p)
-    for i, ctl in enumerate(series.controllers):
-        if ctl.cone_violation is None:
-            continue
-        p = f"/plots/cone_violation/{_esc(ctl.controller)}"
-        _series_style(rr, rec, p, ctl.color, ctl.label, line_width(i, 1.2))
-        _send_scalars(rr, rec, p, ctl.time, ctl.cone_violation)
-        entity_paths.append(p)
-
-
-# --------------------------------------------------------------------------------------------
-# Blueprint
-
-
-def _eye(lo: np.ndarray, hi: np.ndarray) -> tuple[list[float], list[float]]:
-    """A camera position and look target that frame the box [lo, hi] (world, z up), seen from
-    the +x side and above: the robots side by side along y are all in view."""
-    c = 0.5 * (lo + hi)
-    ext = hi - lo
-    d = float(max(0.95 * max(ext[0], ext[1]), 1.2 * ext[2], 0.5))
-    eye = c + np.array([d, -0.08 * d, 0.35 * d])
-    return [float(x) for x in eye], [float(x) for x in c]
-
-
-def build_blueprint(series: Series, scene: tuple[np.ndarray, np.ndarray] | None = None) -> Any:
-    """The layout: the 3-D view and legend on the left, the time series in tabs on the right.
-    ``scene``: the (lo, hi) corners of everything drawn in 3-D, to place the camera."""
-    import rerun.blueprint as rrb
-
-    def ts(key: str, origin: str | None = None, name: str | None = None) -> Any:
-        title, unit = PANELS[key]
-        return rrb.TimeSeriesView(
-            origin=origin or f"/plots/{key}",
-            name=name or (f"{title} [{unit}]" if unit != "-" else title),
-            plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
-        )
-
-    main = [
-        ts("force_ratio"),
-        ts("force_angle"),
-        ts("tracking_error"),
-        ts("qp_iterations"),
-        ts("solve_time"),
-        ts("momentum_linear"),
-        ts("momentum_angular"),
-    ]
-    torques = [
-        ts(
-            "torque",
-            origin=f"/plots/torque/{_esc(joint_label(series, j))}",
-            name=f"τ {joint_label(series, j)} [N·m]",
-        )
-        for j in range(len(series.joint_labels))
-    ]
-    eye: dict[str, Any] = {}
-    if scene is not None:
-        pos, target = _eye(*scene)
-        eye["eye_controls"] = rrb.EyeControls3D(position=pos, look_target=target, eye_up=[0, 0, 1])
-    tabs = [rrb.Grid(*main, grid_columns=2, name="Forces, tracking, solver, momentum")]
-    if torques:
-        tabs.append(
-            rrb.Grid(*torques, grid_columns=2 if len(torques) <= 8 else 3, name="Joint torques vs limits")
-        )
-    contacts = contact_names(series)
-    if contacts:
-        views = []
-        for c in contacts:
-            views.append(
-                ts(
-                    "contact_normal",
-                    origin=f"/plots/contact_normal/{_esc(c)}",
-                    name=f"{c}: normal force f_n [N]",
-                )
-            )
-            views.append(
-                ts(
-                    "contact_friction",
-                    origin=f"/plots/contact_friction/{_esc(c)}",
-                    name=f"{c}: ‖f_t‖ / f_n vs μ",
-                )
-            )
-            if any(s.contact == c and s.slip is not None for s in series.contacts):
-                views.append(
-                    ts("contact_slip", origin=f"/plots/contact_slip/{_esc(c)}", name=f"{c}: slip [m]")
-                )
-                views.append(
-                    ts("contact_lift", origin=f"/plots/contact_lift/{_esc(c)}", name=f"{c}: height [m]")
-                )
-        if any(s.cone_violation is not None for s in series.controllers):
-            views.append(ts("cone_violation"))
-        tabs.append(rrb.Grid(*views, grid_columns=2, name="Contact forces"))
-    task_views = task_tab(series)
-    if task_views is not None:
-        tabs.append(task_views)
-    left = rrb.Vertical(
-        rrb.Spatial3DView(
-            origin="/world",
-            name="3-D: robots, end-effector paths, forces",
-            line_grid=rrb.LineGrid3D(visible=True),
-            **eye,
-        ),
-        rrb.TextDocumentView(origin="/legend", name="Legend"),
-        row_shares=[4, 1],
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Tabs(*tabs, active_tab=0), column_shares=[1, 1]),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
-        collapse_panels=False,
-    )
