@@ -2,7 +2,7 @@
 ``wbc._fused`` and the BLAS thread guard ``wbc.util._blas_guard``.
 
 Everything else is in ``pyproject.toml``. The extension is optional: where it does not build
-(no C compiler), ``wbc`` installs and runs on its pure-Python path (``wbc.terms.COMPILED`` is
+(no C compiler), ``wbc`` installs and runs on its pure-Python path (``wbc._native.COMPILED`` is
 False, ``wbc bench`` and the recordings say so).
 """
 

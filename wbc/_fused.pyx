@@ -270,7 +270,7 @@ cdef class FusedCore:
 
     def ideal(self, force, tau0=None):
         """Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀) (Eq. 24–25 with the acceleration-energy weight; the
-        form of ``wbc.control.mappings._ideal_exact``): k-vector, N or N·m.
+        form of ``wbc.control.mappings.ideal_from_gram``): k-vector, N or N·m.
 
         Args:
             force: desired force F (m; N or N·m), float64.
