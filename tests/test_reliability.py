@@ -756,18 +756,8 @@ def test_disk_filling_mid_run_stops_with_one_line_and_a_readable_file(tiny_fs):
     assert res.returncode == 0 and "RECOVERED" in res.stdout, res.stderr
 
 
-def test_read_only_output_fails_before_the_run(tmp_path):
-    mnt = tmp_path / "ro"
-    mnt.mkdir()
-    res = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)], capture_output=True, text=True
-    )
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here (needs root): {res.stderr.strip()}")
-    try:
-        res = _cli("run", "space_arm_reach", "--out", str(mnt / "x.mcap"), "--quiet")
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+def test_read_only_output_fails_before_the_run(readonly_tmpfs):
+    res = _cli("run", "space_arm_reach", "--out", str(readonly_tmpfs / "x.mcap"), "--quiet")
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert res.stderr.startswith("wbc: error: cannot write the recording to") and "not writable" in res.stderr
 
