@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 
 import wbc
 from wbc.control.contact_mappings import contact_ideal_torques
-from wbc.control.contact_qp import ContactQPController, ContactSolution
+from wbc.control.qp import ContactQPController
+from wbc.control.solution import ContactSolution
 from wbc.dynamics.contact_terms import RedundantContactsError, compute_contact_terms
 from wbc.model.contacts import Contact
 from wbc.model.random_robots import random_robot

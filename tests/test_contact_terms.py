@@ -472,7 +472,7 @@ def test_contact_on_a_world_fixed_frame_is_refused():
     base link) is refused with the plant's message, not taken as redundant contacts (the QP used to
     accept it and return zero torques flagged as a solver error at every step)."""
     from wbc.control.contact_controllers import make_contact_controllers
-    from wbc.control.contact_qp import ContactQPController
+    from wbc.control.qp import ContactQPController
 
     robot = load_humanoid()
     q, task = crouched(robot), wbc.Task("right_palm", "linear")

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 import wbc
-from wbc.control.contact_qp import ContactQPController
 from wbc.control.optimality import lexicographic_kkt, qp_kkt
-from wbc.control.qp import QPController
+from wbc.control.qp import ContactQPController, QPController
 from wbc.control.solution import ContactSolution, Solution, SolutionBase
 from wbc.model.catalog import robot_spec
 from wbc.model.contacts import Contact

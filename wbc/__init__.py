@@ -8,10 +8,12 @@ The public API:
 * :func:`ideal_torques` — the dynamically consistent mapping (Eq. 24–25);
 * :func:`achieved_force` — the force that torques produce (Eq. 23);
 * :func:`compute_terms` — the per-state terms (A, L, J, Λ, J̄, Φ, X, J*) shared by the mappings;
-* :class:`QPController` — the torque-limited QP (when installed with its solver);
-* robots in contact (:mod:`wbc.model.contacts`): :class:`Contact`, :func:`compute_contact_terms`,
-  :func:`contact_ideal_torques` (the contact-consistent mapping) and :class:`ContactQPController`
-  (torque limits, friction cones, centre-of-pressure limits);
+* :class:`QPController` — the torque-limited QP, its result :class:`Solution`;
+* robots in contact (:mod:`wbc.model.contacts`): :class:`Contact`, passed as ``contacts=`` to
+  :func:`compute_terms`, :func:`ideal_torques` (the contact-consistent mapping),
+  :func:`achieved_force` and :class:`QPController` (then with friction cones and
+  centre-of-pressure limits); :func:`compute_contact_terms`, :func:`contact_ideal_torques`,
+  :class:`ContactQPController` and :data:`ContactSolution` are thin aliases of those;
 * whole-body control (:mod:`wbc.control.wholebody`): :class:`WholeBodyController` with tasks in
   priority levels (:class:`ForceTask`, :class:`FrameTask`, :class:`ComTask`, :class:`PostureTask`,
   :class:`BaseOrientationTask`) and constraint objects (:class:`TorqueLimits`, :class:`JointLimits`,
@@ -21,15 +23,14 @@ The public API:
 
 from wbc import _startup  # noqa: F401  (the wbc command's signal handling, first)
 from wbc.control.contact_mappings import contact_ideal_torques
-from wbc.control.contact_qp import ContactQPController, ContactSolution
 from wbc.control.mappings import (
     achieved_force,
     generalized_jacobian,
     generalized_transpose_torques,
     ideal_torques,
 )
-from wbc.control.qp import QPController
-from wbc.control.solution import Solution
+from wbc.control.qp import ContactQPController, QPController
+from wbc.control.solution import ContactSolution, Solution
 from wbc.control.wholebody import (
     BaseOrientationTask,
     CenterOfPressure,

@@ -100,9 +100,9 @@ class ContactController(Controller):
         """The contact terms at the state of ``terms``:
         :func:`wbc.dynamics.contact_terms.compute_contact_terms` keeps the last ones in the robot's
         state cache, so every controller of a step gets the same object."""
-        from wbc.dynamics.contact_terms import compute_contact_terms
+        from wbc.dynamics.contact_terms import build_contact_terms
 
-        return compute_contact_terms(self.robot, terms.q, self.task, self.contacts, terms.v, terms=terms)
+        return build_contact_terms(self.robot, terms.q, self.task, self.contacts, terms.v, terms=terms)
 
     def tau0(self, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
@@ -168,18 +168,16 @@ class ContactIdealController(ContactController):
     name = "ideal"
 
     def _contact_torques(self, ct, terms, v, force):
-        from wbc.control.contact_mappings import contact_ideal_torques
+        from wbc.control.contact_mappings import contact_ideal
         from wbc.dynamics.contact_terms import TaskBlockedError
 
         tau0 = self.tau0(terms, v)
         try:
-            tau = contact_ideal_torques(
-                self.robot, terms.q, self.task, self.contacts, force, tau0, v=v, terms=ct
-            )
+            tau = contact_ideal(self.robot, terms.q, self.task, self.contacts, force, tau0, v=v, terms=ct)
             return tau, {}
         except RankDeficientError as exc:
             try:
-                tau = contact_ideal_torques(
+                tau = contact_ideal(
                     self.robot,
                     terms.q,
                     self.task,
@@ -216,10 +214,10 @@ class ContactQPControllerAdapter(ContactController):
         **kwargs,
     ):
         super().__init__(robot, task, contacts, null_damping, **kwargs)
-        from wbc.control.contact_qp import ContactQPController
+        from wbc.control.qp import QPController
 
-        self.qp = ContactQPController(
-            robot, task, self.contacts, torque_limits=(self.lower, self.upper), **(qp_settings or {})
+        self.qp = QPController(
+            robot, task, (self.lower, self.upper), contacts=self.contacts, **(qp_settings or {})
         )
 
     def _contact_torques(self, ct, terms, v, force):

@@ -70,8 +70,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wbc.control import mappings
-from wbc.dynamics.contact_terms import ContactTerms, compute_contact_terms
+from wbc.control.ideal_core import ideal_from_terms
+from wbc.dynamics.contact_terms import ContactTerms, build_contact_terms
 from wbc.dynamics.terms import DEFAULT_RCOND
 from wbc.exceptions import InvalidInputError, RankDeficientError, UndefinedMappingError
 from wbc.model.contacts import as_contacts
@@ -95,8 +95,8 @@ def check_no_contacts_for_generalized_jacobian(contacts) -> None:
             "the generalized Jacobian is not defined with contacts: it assumes the momentum of "
             "the passive coordinates is conserved (Eq. 4, A.3), which external contact forces "
             f"break (contacts on {[c.frame for c in contacts]}). Use the contact-consistent "
-            "ideal mapping (wbc.control.contact_mappings.contact_ideal_torques) or the contact QP "
-            "(wbc.control.contact_qp.ContactQPController) instead"
+            "ideal mapping (ideal_torques(..., contacts=...)) or the contact QP "
+            "(QPController(..., contacts=...)) instead"
         )
 
 
@@ -109,10 +109,10 @@ def _contact_terms(robot, q, task, contacts, v, terms) -> ContactTerms:
         if terms.robot is not robot or terms.task != task or terms.contacts != as_contacts(contacts):
             raise InvalidInputError("terms were computed for another robot, task or contacts")
         return terms
-    return compute_contact_terms(robot, q, task, contacts, v)
+    return build_contact_terms(robot, q, task, contacts, v)
 
 
-def contact_ideal_torques(
+def contact_ideal(
     robot: Robot,
     q: ArrayLike,
     task: Task,
@@ -126,7 +126,8 @@ def contact_ideal_torques(
     rcond: float = DEFAULT_RCOND,
     terms: ContactTerms | None = None,
 ) -> np.ndarray:
-    """The contact-consistent ideal torques (C11): produce the task force F with the contacts held.
+    """The contact-consistent ideal torques (C11): produce the task force F with the contacts held
+    (``ideal_torques(..., contacts=...)``; this is its implementation).
 
     Args:
         robot: the robot.
@@ -169,6 +170,58 @@ def contact_ideal_torques(
     return tau
 
 
+def contact_ideal_torques(
+    robot: Robot,
+    q: ArrayLike,
+    task: Task,
+    contacts,
+    force: ArrayLike,
+    tau0: ArrayLike | None = None,
+    *,
+    v: ArrayLike | None = None,
+    hold: bool = True,
+    damping: float = 0.0,
+    rcond: float = DEFAULT_RCOND,
+    terms: ContactTerms | None = None,
+) -> np.ndarray:
+    """A thin alias (contacts fourth): ``ideal_torques(robot, q, task, force, tau0,
+    contacts=contacts, v=v, hold=hold, damping=damping, rcond=rcond, terms=terms)``
+    (:func:`wbc.control.mappings.ideal_torques`)."""
+    return contact_ideal(
+        robot, q, task, contacts, force, tau0, v=v, hold=hold, damping=damping, rcond=rcond, terms=terms
+    )
+
+
+def contact_force(
+    robot: Robot,
+    q: ArrayLike,
+    task: Task,
+    contacts,
+    tau: ArrayLike,
+    *,
+    v: ArrayLike | None = None,
+    hold: bool = True,
+    terms: ContactTerms | None = None,
+) -> np.ndarray:
+    """The task force of actuated torques Γ with the contacts held: X_c (Γ − Γ_h) (``hold=True``:
+    the force beyond holding) or X_c Γ (C6; ``achieved_force(..., contacts=...)``).
+
+    Returns:
+        F (m; N or N·m).
+
+    Raises:
+        TaskBlockedError: the contacts hold a task direction (Λ_t does not exist).
+        InvalidInputError: bad shapes or values.
+    """
+    if not isinstance(robot, Robot):
+        raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
+    ct = _contact_terms(robot, q, task, contacts, v, terms)
+    tau = as_vector(tau, robot.num_actuated, "tau")
+    if hold:
+        tau = tau - ct._holding[0]
+    return ct.produced_force(tau)
+
+
 def force_torques(
     ct: ContactTerms,
     force: np.ndarray,
@@ -179,13 +232,11 @@ def force_torques(
 ) -> np.ndarray:
     """Γ₀ + W⁻¹ X_cᵀ (X_c W⁻¹ X_cᵀ)⁻¹ (F − X_c Γ₀) (C11 without Γ_h, computed as C13) from validated inputs.
 
-    Without contacts this is :func:`wbc.control.mappings.ideal_torques` itself (same code path, so the
-    same numbers to the last bit).
+    Without contacts this is the paper's mapping of :func:`wbc.control.mappings.ideal_torques` itself
+    (:func:`~wbc.control.ideal_core.ideal_from_terms`, its code path: the same numbers to the last bit).
     """
     if not ct.contacts:
-        return mappings.ideal_torques(
-            ct.robot, ct.terms.q, ct.task, force, tau0, damping=damping, rcond=rcond, terms=ct.terms
-        )
+        return ideal_from_terms(ct.terms, force, tau0, damping, rcond)
     if damping == 0:
         ct.check_rank(rcond)
         ln, rc, n = ct._consistent_gram

@@ -24,10 +24,10 @@ normalised to unit norm) so that ProxSuite sees a unit-diagonal Hessian and O(1)
 tolerance is ``eps_abs=1e-9`` on that scaled problem. The answer is then polished: the equality-
 constrained QP on the active set read off ProxSuite's multipliers is solved exactly (one KKT
 system), rows with a wrong-sign multiplier dropped and violated rows added until the KKT conditions
-hold (primal and dual feasible, stationary; ``ContactSolution.polished``); else ProxSuite's answer
+hold (primal and dual feasible, stationary; ``Solution.polished``); else ProxSuite's answer
 is kept.
 
-Every :class:`~wbc.control.solution.ContactSolution` keeps the step's problem (Q1):
+Every :class:`~wbc.control.solution.Solution` keeps the step's problem (Q1):
 ``sol.check()`` / ``sol.is_optimal(tol)`` verify its KKT conditions from that data alone
 (:mod:`wbc.control.optimality`).
 
@@ -48,6 +48,7 @@ says by how much. Redundant contacts, or a task direction the contacts hold stil
 from __future__ import annotations
 
 import time
+import warnings
 from functools import partial
 from typing import Any
 
@@ -67,7 +68,15 @@ from wbc.control.contact_qp_problem import (
     scaled_contact_qp,
 )
 from wbc.control.optimality import LazyProblem, UnstatedProblem
-from wbc.control.qp_backends import import_proxsuite, proxsuite_status
+from wbc.control.qp_backends import (
+    BIG,
+    NATIVE_SOLVER,
+    QPSOLVERS_DEFAULTS,
+    import_proxsuite,
+    import_qpsolvers,
+    proxsuite_status,
+    qpsolvers_status,
+)
 from wbc.control.qp_common import (
     QPControllerBase,
     as_vector,
@@ -78,12 +87,12 @@ from wbc.control.qp_common import (
     non_finite_message,
     scale_into,
 )
-from wbc.control.solution import ContactSolution
+from wbc.control.solution import ContactSolution, Solution  # noqa: F401  (ContactSolution re-exported)
 from wbc.dynamics.contact_terms import (
     ContactTerms,
     RedundantContactsError,
     TaskBlockedError,
-    compute_contact_terms,
+    build_contact_terms,
     contact_frame_ids,
 )
 from wbc.dynamics.terms import DEFAULT_RCOND
@@ -95,7 +104,7 @@ from wbc.model.task import Task
 __all__ = [
     "DEFAULT_MOTION_WEIGHT",
     "DEFAULT_SECONDARY_WEIGHT",
-    "ContactQPController",
+    "ContactQP",
     "ContactQPMatrices",
     "ContactSolution",
 ]
@@ -104,15 +113,15 @@ DEFAULT_DAMPING = 1e-3
 """Damping of the contact ideal torques used as warm start / fallback when X_c is rank deficient."""
 
 SKIPPED = "skipped"
-"""``ContactSolution.solver_status`` when the contact ideal torques satisfy every constraint."""
+"""``Solution.solver_status`` when the contact ideal torques satisfy every constraint."""
 
 ACTIVE_SET = "active_set"
-"""``ContactSolution.solver_status`` when the warm-started active-set method alone found the verified
+"""``Solution.solver_status`` when the warm-started active-set method alone found the verified
 optimum (ProxSuite not run)."""
 
 HOLD_FLAG = 1e-6
 """``holding_residual`` above this fraction of the acceleration at zero torque is said in
-``ContactSolution.message`` (the robot cannot be held still by its contacts and actuators)."""
+``Solution.message`` (the robot cannot be held still by its contacts and actuators)."""
 
 PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
 
@@ -123,11 +132,11 @@ feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum
 its time (an uncapped recheck of one hostile input ran 2.5 million inner iterations, 38 s)."""
 
 
-class ContactQPController(QPControllerBase):
-    """Torque-limited QP with contact forces, friction cones and CoP limits (module doc).
-
-    Build once per robot, task and contact set; call :meth:`solve` every control step (one
-    persistent ProxSuite problem is kept between steps).
+class ContactQP(QPControllerBase):
+    """The torque-limited QP with contact forces, friction cones and CoP limits (module doc), behind
+    :class:`~wbc.control.qp.QPController`: ``QPController(robot, task, torque_limits, solver,
+    contacts=contacts, ...)`` builds one and calls it. One persistent ProxSuite problem is kept
+    between steps.
 
     Args:
         robot: the robot.
@@ -135,22 +144,30 @@ class ContactQPController(QPControllerBase):
         contacts: the contacts held (a :class:`~wbc.model.contacts.Contact` or a sequence of them).
         torque_limits: None (the robot's limits, read at each step), a k-vector of symmetric
             limits or a ``(lower, upper)`` pair (N or N·m; ``lower ≤ 0 ≤ upper``; inf allowed).
+        solver: ``"proxsuite"`` (default; persistent, warm-started) or any ``qpsolvers`` backend
+            (``"daqp"``, ``"quadprog"``, ``"clarabel"``, ``"osqp"``, ``"proxqp"``, …; the cone
+            rows as G Γ ≤ h, ``initvals`` the warm start).
         hold: add the holding torques Γ_h; the force asked for is then the force beyond holding.
         secondary_weight: ε of the internal-force term, relative to the primary's scale (> 0;
             default 1e-8; module doc).
         motion_weight: w, weight of the null-space acceleration energy relative to the task-force
             error (> 0; default 0.1; module doc).
+        warm_start: ProxSuite: keep one QP alive, warm-started with the contact ideal torques
+            clipped into the box (default); ``False`` builds a fresh QP with ProxSuite's default
+            initial guess at every backend call.
         damping: damping of the ideal torques (warm start/fallback) when X_c is rank deficient.
         rcond: rank threshold of X_c.
-        polish: refine ProxSuite's answer on its active set (default True).
+        polish: refine the backend's answer on its active set (default True).
         shortcut: with ``polish``, try the active-set method alone first, warm-started with the
-            previous step's working set (default True); ProxSuite runs only when it does not
-            settle on a verified optimum. ``False``: ProxSuite at every step where something binds.
-        **proxsuite_settings: ProxSuite ``QP.settings`` attributes (on the scaled problem),
-            e.g. ``eps_abs=1e-10, max_iter=200``; defaults eps_abs=1e-9, eps_rel=0,
-            max_iter=10000.
+            previous step's working set (default True); the backend runs only when it does not
+            settle on a verified optimum. ``False``: the backend at every step where something binds.
+        exact_force: not available with contacts (the force error is a cost of (Q1)); True raises.
+        **solver_settings: backend settings (on the scaled problem): ProxSuite ``QP.settings``
+            attributes, e.g. ``eps_abs=1e-10, max_iter=200`` (defaults eps_abs=1e-9, eps_rel=0,
+            max_iter=10000), or the ``qpsolvers`` backend's keyword arguments.
 
     Raises:
+        SolverError: the backend is not installed (the message gives the ``pip install``).
         InvalidInputError: bad robot, task, contacts, limits, weights or an unknown setting.
     """
 
@@ -160,16 +177,24 @@ class ContactQPController(QPControllerBase):
         task: Task,
         contacts,
         torque_limits=None,
+        solver: str = NATIVE_SOLVER,
         *,
         hold: bool = True,
         secondary_weight: float = DEFAULT_SECONDARY_WEIGHT,
         motion_weight: float = DEFAULT_MOTION_WEIGHT,
+        warm_start: bool = True,
         damping: float = DEFAULT_DAMPING,
         rcond: float = DEFAULT_RCOND,
         polish: bool = True,
         shortcut: bool = True,
-        **proxsuite_settings,
+        exact_force: bool = False,
+        **solver_settings,
     ):
+        if exact_force:
+            raise InvalidInputError(
+                "exact_force is not available with contacts: the contact QP weighs the task-force "
+                "error against the null-space motion (motion_weight); drop exact_force"
+            )
         check_robot_task(robot, task)
         self.robot, self.task = robot, task
         self.contacts = as_contacts(contacts)
@@ -187,8 +212,20 @@ class ContactQPController(QPControllerBase):
         self.rcond = float(rcond)
         self.polish = bool(polish)
         self.shortcut = bool(shortcut)
-        self._proxqp = import_proxsuite()
-        self._settings = checked_proxsuite_settings(self._proxqp, proxsuite_settings, PROXSUITE_DEFAULTS)
+        self.warm_start = bool(warm_start)
+        self.exact_force = False
+        if not isinstance(solver, str):
+            raise InvalidInputError(f"solver must be a backend name, got {solver!r}")
+        self.solver = solver
+        if solver == NATIVE_SOLVER:
+            self._proxqp = import_proxsuite()
+            self._settings = checked_proxsuite_settings(self._proxqp, solver_settings, PROXSUITE_DEFAULTS)
+            self._qpsolvers = None
+        else:
+            self._proxqp = None
+            self._qpsolvers = import_qpsolvers(solver)
+            self._settings = dict(QPSOLVERS_DEFAULTS.get(solver, {}))
+            self._settings.update(solver_settings)
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         self._cone = (cmat * scale[:, None], lower * scale)
@@ -196,6 +233,12 @@ class ContactQPController(QPControllerBase):
         self._limit_hits = None  # (lower, upper, lo, hi): the thresholds of _at_limits, cached
         self._qp = None
         self._work = None  # (row key, working set) of the last polished or active-set step
+
+    @property
+    def limit_data(self) -> None:
+        """None: the contact QP keeps no :class:`~wbc.control.active_set.TorqueLimits` (its
+        active-set method works on the rows of (Q1))."""
+        return None
 
     def reset(self) -> None:
         """Forget the persistent ProxSuite problem (re-initialised at the next solve)."""
@@ -255,27 +298,30 @@ class ContactQPController(QPControllerBase):
         self,
         q: ArrayLike,
         v: ArrayLike | None,
-        force: ArrayLike,
+        force_desired: ArrayLike,
         tau0: ArrayLike | None = None,
         *,
         terms: ContactTerms | None = None,
-    ) -> ContactSolution:
+    ) -> Solution:
         """Actuated torques for one control step (module doc).
 
         Args:
             q: configuration (nq).
             v: velocity (nv; m/s, rad/s) or None for zero: enters λ₀ (Coriolis, J̇_c v) and Γ_h.
-            force: desired task force F_d (m; N or N·m) — beyond holding when ``hold=True``.
+            force_desired: desired task force F_d (m; N or N·m) — beyond holding when
+                ``hold=True``.
             tau0: secondary torque Γ₀ (k; N or N·m), e.g. a posture spring; default zero.
             terms: the :class:`~wbc.dynamics.contact_terms.ContactTerms` at (q, v) if already computed.
 
         Returns:
-            A :class:`ContactSolution` (always finite torques within the limits).
+            A :class:`~wbc.control.solution.Solution` with the contact fields (always finite torques
+            within the limits).
 
         Raises:
             InvalidInputError: wrong shapes or types, terms for another robot/task/contacts.
         """
         start = time.perf_counter()
+        force = force_desired
         robot, task = self.robot, self.task
         k, m = robot.num_actuated, task.dim
         q, bad_q = as_vector(q, robot.nq, "q (configuration)")
@@ -313,7 +359,7 @@ class ContactQPController(QPControllerBase):
             tau0 = None if tau0 is None else np.where(np.isfinite(tau0), tau0, 0.0)
         force_in = force.copy()
         try:
-            ct = terms if terms is not None else compute_contact_terms(robot, q, task, self.contacts, v)
+            ct = terms if terms is not None else build_contact_terms(robot, q, task, self.contacts, v)
         except RedundantContactsError as exc:
             return self._degenerate(start, None, force_in, exc, limits)
         try:
@@ -401,7 +447,7 @@ class ContactQPController(QPControllerBase):
                     f"with {start_from}, KKT verified (ProxSuite not run)",
                     _problem=mats,
                 )
-        tau, status, solver_status, iters, elapsed, polished, message = self._run(mats, ideal)
+        tau, status, solver_status, iters, elapsed, polished, message, raw = self._run(mats, ideal)
         if status != _st.SOLVED:
             tau = self._fallback_torques(ct, ideal, lower, upper)
             return self._finish(
@@ -416,6 +462,7 @@ class ContactQPController(QPControllerBase):
                 fallback=True,
                 damped=damped,
                 message=message + "; fallback torques (module doc)",
+                raw=raw,
                 _problem=mats,
             )
         if damped:
@@ -432,42 +479,87 @@ class ContactQPController(QPControllerBase):
             damped=damped,
             polished=polished,
             message=message,
+            raw=raw,
             _problem=mats,
         )
 
-    # ------------------------------------------------------------------ ProxSuite
+    # ------------------------------------------------------------------ the backend
     def _run(self, mats: ContactQPMatrices, ideal: np.ndarray):
-        """ProxSuite on the Jacobi-scaled (Q1), then the polish: (Γ, status, solver status,
-        iterations, seconds, polished, message); Γ is None when ProxSuite did not solve it."""
-        proxqp = self._proxqp
-        lower, upper = mats.lower, mats.upper
+        """The backend on the Jacobi-scaled (Q1), then the polish: (Γ, status, solver status,
+        iterations, seconds, polished, message, the backend's raw result); Γ is None when the
+        backend did not solve it."""
         sqp = scaled_contact_qp(mats, ideal)
-        k, n_in, sd = mats.g.size, mats.G.shape[0], sqp.sd
+        if self._qpsolvers is None:
+            out = self._run_proxsuite(mats, sqp)
+        else:
+            out = self._run_qpsolvers(mats, sqp)
+        z, duals, status, name, iters, elapsed, message, raw = out
+        if status != _st.SOLVED:
+            return None, status, name, iters, elapsed, False, message, raw
+        if z is None or not np.isfinite(z).all():
+            self.reset()
+            backend = "ProxSuite" if self._qpsolvers is None else self.solver
+            return (
+                None,
+                _st.SOLVER_ERROR,
+                name,
+                iters,
+                elapsed,
+                False,
+                f"{backend} reported success but no finite x",
+                raw,
+            )
+        tau = np.minimum(np.maximum(z * sqp.sd, mats.lower), mats.upper)
+        polished = False
+        if self.polish:
+            better = polish_working_set(mats, tau, duals, mats.G.shape[0])
+            if better is not None:
+                tau, polished = better[0], True
+                self._work = (row_key(mats), better[1])
+        if not polished:
+            worst = mats.violation(tau)
+            backend = "ProxSuite" if self._qpsolvers is None else self.solver
+            message = (
+                f"{backend}'s answer (not polished: no verified active set); largest "
+                f"constraint violation {worst:.3g} N"
+            )
+        return tau, status, name, iters, elapsed, polished, message, raw
+
+    def _run_proxsuite(self, mats: ContactQPMatrices, sqp):
+        """ProxSuite on the scaled (Q1): (z, duals, status, name, iterations, s, message, results)."""
+        proxqp = self._proxqp
+        k, n_in = mats.g.size, mats.G.shape[0]
         Hs, gs, Gs, ls, us, lb, ub, x0 = sqp.H, sqp.g, sqp.G, sqp.lower_g, sqp.upper_g, sqp.lb, sqp.ub, sqp.z0
         qp = self._qp
         try:
-            if qp is None or qp.model.dim != k or qp.model.n_in != n_in:
+            if not self.warm_start or qp is None or qp.model.dim != k or qp.model.n_in != n_in:
                 qp = proxqp.dense.QP(k, 0, n_in, True)
                 for key, value in self._settings.items():
                     setattr(qp.settings, key, value)
-                qp.settings.initial_guess = proxqp.InitialGuess.WARM_START
+                if self.warm_start:
+                    qp.settings.initial_guess = proxqp.InitialGuess.WARM_START
                 qp.init(Hs, gs, None, None, Gs, ls, us, lb, ub)
-                self._qp = qp
+                if self.warm_start:
+                    self._qp = qp
             else:
                 qp.update(Hs, gs, None, None, Gs, ls, us, lb, ub)
             t0 = time.perf_counter()
-            qp.solve(x0, None, None)
+            if self.warm_start:
+                qp.solve(x0, None, None)
+            else:
+                qp.solve()
             elapsed = time.perf_counter() - t0
         except (ValueError, RuntimeError, ArithmeticError, TypeError) as exc:
             self.reset()
             return (
                 None,
+                None,
                 _st.SOLVER_ERROR,
                 f"raised {type(exc).__name__}",
                 0,
                 0.0,
-                False,
                 f"ProxSuite raised {type(exc).__name__}: {exc}",
+                None,
             )
         res = qp.results
         out = res.info.status
@@ -498,34 +590,48 @@ class ContactQPController(QPControllerBase):
         )
         if status != _st.SOLVED:
             self.reset()
-            return None, status, name, iters, elapsed, False, message
-        z = np.array(res.x)
-        if not np.isfinite(z).all():
-            self.reset()
+        duals = np.array(res.z) if res.z is not None else np.zeros(0)
+        return np.array(res.x), duals, status, name, iters, elapsed, message, res
+
+    def _run_qpsolvers(self, mats: ContactQPMatrices, sqp):
+        """A ``qpsolvers`` backend on the scaled (Q1), the cone rows as G z ≤ h: (z, duals, status,
+        name, iterations, s, message, the ``qpsolvers.Solution``)."""
+        qpsolvers = self._qpsolvers
+        k = mats.g.size
+        lbf = np.where(np.isfinite(sqp.lb), sqp.lb, -BIG)
+        ubf = np.where(np.isfinite(sqp.ub), sqp.ub, BIG)
+        problem = qpsolvers.Problem(sqp.H, sqp.g, sqp.G, sqp.upper_g, None, None, lbf, ubf)
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the status is reported in the Solution instead
+                sol = qpsolvers.solve_problem(problem, solver=self.solver, initvals=sqp.z0, **self._settings)
+        except Exception as exc:  # noqa: BLE001 - a backend's own error type; reported, never raised
             return (
                 None,
+                None,
                 _st.SOLVER_ERROR,
-                name,
-                iters,
-                elapsed,
-                False,
-                "ProxSuite reported success but no finite x",
+                f"raised {type(exc).__name__}",
+                0,
+                time.perf_counter() - t0,
+                f"{self.solver} raised {type(exc).__name__}: {exc}",
+                None,
             )
-        tau = np.minimum(np.maximum(z * sd, lower), upper)
-        polished = False
-        if self.polish:
-            duals = np.array(res.z) if res.z is not None else np.zeros(0)
-            better = polish_working_set(mats, tau, duals, n_in)
-            if better is not None:
-                tau, polished = better[0], True
-                self._work = (row_key(mats), better[1])
-        if not polished:
-            worst = mats.violation(tau)
+        elapsed = time.perf_counter() - t0
+        status, name, iters = qpsolvers_status(self.solver, sol)
+        message = "" if status == _st.SOLVED else f"{self.solver} returned {name}"
+        if status == _st.INFEASIBLE:
             message = (
-                f"ProxSuite's answer (not polished: no verified active set); largest "
-                f"constraint violation {worst:.3g} N"
+                f"infeasible ({self.solver}): the contact cones and the torque limits cannot hold "
+                "together (the robot would slip, tip or fall)"
             )
-        return tau, status, name, iters, elapsed, polished, message
+        x = None if sol.x is None else np.asarray(sol.x, dtype=float)
+        n_in = mats.G.shape[0]
+        zin = getattr(sol, "z", None)
+        zin = np.zeros(n_in) if zin is None or np.size(zin) != n_in else np.asarray(zin, dtype=float)
+        zb = getattr(sol, "z_box", None)
+        zb = np.zeros(k) if zb is None or np.size(zb) != k else np.asarray(zb, dtype=float)
+        return x, np.concatenate((zin, zb)), status, name, iters, elapsed, message, sol
 
     # ------------------------------------------------------------------ results and fallbacks
     def _fallback_torques(self, ct, ideal, lower, upper) -> np.ndarray:
@@ -534,7 +640,7 @@ class ContactQPController(QPControllerBase):
         hold = ct._holding[0] if self.hold else np.zeros_like(ideal)
         return scale_into(ideal, lower, upper, origin=hold)
 
-    def _degenerate(self, start, ct, force, exc, limits) -> ContactSolution:
+    def _degenerate(self, start, ct, force, exc, limits) -> Solution:
         k, m = self.robot.num_actuated, self.task.dim
         nc = sum(c.dim for c in self.contacts)
         lower, upper = self.torque_lower, self.torque_upper
@@ -565,9 +671,7 @@ class ContactQPController(QPControllerBase):
             _problem=UnstatedProblem(*limits, str(exc)),
         )
 
-    def _finish(
-        self, start, ct: ContactTerms, tau, force_desired, *, lam=None, gap=None, **kw
-    ) -> ContactSolution:
+    def _finish(self, start, ct: ContactTerms, tau, force_desired, *, lam=None, gap=None, **kw) -> Solution:
         lam = ct.contact_forces(tau) if lam is None else lam
         lower, upper = self.torque_lower, self.torque_upper
         applied = tau - ct._holding[0] if self.hold else tau
@@ -597,6 +701,7 @@ class ContactQPController(QPControllerBase):
             tau=tau,
             contact_forces=lam,
             _force=force,
+            _acceleration=partial(ct.acceleration, tau),
             force_desired=force_desired,
             cone_margin=margin,
             active_cones=active_cones,
@@ -605,5 +710,7 @@ class ContactQPController(QPControllerBase):
             **kw,
         )
 
-    def _done(self, start, **kw) -> ContactSolution:
-        return ContactSolution(contacts=self.contacts, total_time=time.perf_counter() - start, **kw)
+    def _done(self, start, **kw) -> Solution:
+        return Solution(
+            contacts=self.contacts, solver=self.solver, total_time=time.perf_counter() - start, **kw
+        )

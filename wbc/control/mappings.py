@@ -39,20 +39,31 @@ With ``damping = λ > 0`` the inverse becomes the damped least-squares inverse D
 
 from __future__ import annotations
 
-from math import isfinite
-
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.linalg.lapack import dpotrs as _potrs
 
+from wbc.control.contact_mappings import (
+    check_no_contacts_for_generalized_jacobian,
+    contact_force,
+    contact_ideal,
+)
+from wbc.control.ideal_core import _check_overflow, _finite, ideal_from_gram, ideal_from_terms
 from wbc.dynamics.drift import compensation
 from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, compute_terms
 from wbc.exceptions import InvalidInputError
 from wbc.model.robot import Robot
 from wbc.model.task import Task
 from wbc.model.task_stack import TaskStack, as_task
-from wbc.util import linalg
 from wbc.util.validation import as_positive, as_vector
+
+__all__ = [
+    "achieved_force",
+    "generalized_jacobian",
+    "generalized_transpose_torques",
+    "ideal_from_gram",
+    "ideal_from_terms",
+    "ideal_torques",
+]
 
 TaskLike = Task | TaskStack | list[Task]
 """A task, or several (a list: the stacked task J = [J₁; J₂; …], force [F₁; F₂; …] in list order)."""
@@ -71,7 +82,7 @@ def _terms(robot: Robot, q, task: TaskLike, terms: TaskTerms | None, v=None) -> 
 
 
 def generalized_jacobian(
-    robot: Robot, q: ArrayLike, task: TaskLike, *, terms: TaskTerms | None = None
+    robot: Robot, q: ArrayLike, task: TaskLike, *, terms: TaskTerms | None = None, contacts=None
 ) -> np.ndarray:
     """J* (m × k), the generalized Jacobian: ẋ = J* q̇_a under zero passive momentum (Eq. 4–6).
 
@@ -81,25 +92,38 @@ def generalized_jacobian(
         robot: the robot; its passive joints must form the root of the kinematic tree.
         q: configuration (nq; Pinocchio convention, quaternion x, y, z, w).
         task: frame and axes.
+        contacts: accepted for symmetry with the other mappings; any contact raises (J* is not
+            defined under external contact forces).
 
     Raises:
-        UndefinedMappingError: passive joints elsewhere than at the root.
+        UndefinedMappingError: passive joints elsewhere than at the root, or contacts given.
     """
+    if contacts is not None:
+        check_no_contacts_for_generalized_jacobian(contacts)
     return _terms(robot, q, task, terms).generalized_jacobian.copy()
 
 
 def generalized_transpose_torques(
-    robot: Robot, q: ArrayLike, task: TaskLike, force: ArrayLike, *, terms: TaskTerms | None = None
+    robot: Robot,
+    q: ArrayLike,
+    task: TaskLike,
+    force: ArrayLike,
+    *,
+    terms: TaskTerms | None = None,
+    contacts=None,
 ) -> np.ndarray:
     """Γ_a = (J*)ᵀ F (Eq. 8): the generalized-Jacobian transpose, the baseline mapping.
 
     Args:
         force: desired end-effector force F (m; N for linear rows, N·m for angular rows).
+        contacts: as :func:`generalized_jacobian` (any contact raises UndefinedMappingError).
 
     Returns:
         Actuated torques Γ_a (k; N for prismatic, N·m for revolute joints), in the order of the
         actuated coordinates in the velocity vector.
     """
+    if contacts is not None:
+        check_no_contacts_for_generalized_jacobian(contacts)
     t = _terms(robot, q, task, terms)
     force = _finite(force, t.jacobian.shape[0], "force")
     t.generalized_jacobian  # noqa: B018  (raises where J* is undefined)
@@ -124,8 +148,13 @@ def ideal_torques(
     terms: TaskTerms | None = None,
     compensate: bool = False,
     v: ArrayLike | None = None,
+    contacts=None,
+    hold: bool | None = None,
 ) -> np.ndarray:
     """Γ_a = (Jᵏ)ᵀ F + (Nᵏ)ᵀ Γ₀ (Eq. 24–25): the torques that produce F (see the module doc).
+
+    With ``contacts`` the contact-consistent mapping (C11–C13 of
+    :mod:`wbc.control.contact_mappings`): the torques that produce F with the contacts held.
 
     Args:
         robot: the robot (any set of passive joints).
@@ -142,18 +171,53 @@ def ideal_torques(
             alone). True: F acts on top of gravity and velocity terms — the accelerations the
             torques cause at (q, v), q̈ = A⁻¹ (Sᵀ Γ_a − h), satisfy Λ (J q̈ + J̇ v) = F, and the
             null-space part holds the actuated joints against h (:mod:`wbc.dynamics.drift`).
-        v: velocity (nv; rad/s, m/s), used with ``compensate=True`` (default zero).
+        v: velocity (nv; rad/s, m/s), used with ``compensate=True`` or with contacts (default
+            zero).
+        contacts: the :class:`~wbc.model.contacts.Contact` (s) held, or None (default): no
+            contact. With contacts ``task`` is one task, ``terms`` the
+            :class:`~wbc.dynamics.contact_terms.ContactTerms` if already computed, and
+            ``compensate`` is not used: ``hold`` is its contact form.
+        hold: with contacts: add the holding torques Γ_h (default True), which hold the robot
+            still against gravity and velocity terms; F is then the force beyond holding,
+            X_c (Γ − Γ_h) = F. Not used without contacts.
 
     Returns:
         Actuated torques Γ_a (k). With ``damping=0`` they satisfy X Γ_a = F exactly (compensated:
-        Λ (J q̈ + J̇ v) = F).
+        Λ (J q̈ + J̇ v) = F; with contacts X_c (Γ − Γ_h) = F, or X_c Γ = F with ``hold=False``).
 
     Raises:
         RankDeficientError: X has rank below the task dimension (too few actuators, or a
             singular configuration) and ``damping`` is 0; it carries the rank and condition number.
+        InvalidInputError: bad shapes or values; ``v`` without ``compensate`` or contacts;
+            ``hold`` without contacts; ``compensate`` with them.
     """
+    if contacts is not None:
+        if compensate:
+            raise InvalidInputError(
+                "compensate applies without contacts; with contacts hold=True (the default) adds the "
+                "holding torques, which compensate gravity and velocity terms with the contacts held"
+            )
+        return contact_ideal(
+            robot,
+            q,
+            task,
+            contacts,
+            force,
+            tau0,
+            v=v,
+            hold=True if hold is None else hold,
+            damping=damping,
+            rcond=rcond,
+            terms=terms,
+        )
+    if hold is not None:
+        raise InvalidInputError(
+            "hold applies only with contacts (ideal_torques(..., contacts=[...], hold=...))"
+        )
     if v is not None and not compensate:
-        raise InvalidInputError("v is used only with compensate=True (the paper's mapping does not use it)")
+        raise InvalidInputError(
+            "v is used only with compensate=True or with contacts (the paper's mapping does not use it)"
+        )
     t = _terms(robot, q, task, terms, None)
     damping = as_positive(damping, "damping", allow_zero=True)
     rcond = as_positive(rcond, "rcond")
@@ -168,134 +232,6 @@ def ideal_torques(
     return ideal_from_terms(t, force + dforce, tau0 + dtau0, damping, rcond)
 
 
-def ideal_from_terms(
-    t: TaskTerms,
-    force,
-    tau0=None,
-    damping: float = 0.0,
-    rcond: float = DEFAULT_RCOND,
-    *,
-    check_tau0: bool = True,
-) -> np.ndarray:
-    """:func:`ideal_torques` on terms already computed (the controllers' per-step path).
-
-    ``damping`` and ``rcond`` are taken as valid numbers; ``force`` and ``tau0`` are checked
-    (shape, finite) as in :func:`ideal_torques` (``check_tau0=False``: Γ₀ is a float64 k-vector
-    computed from validated terms; a non-finite one still raises, as an overflow).
-
-    Raises:
-        RankDeficientError: X is rank deficient and ``damping`` is 0.
-        InvalidInputError: a bad force or Γ₀.
-    """
-    force = _finite(force, t.jacobian.shape[0], "force")
-    if tau0 is not None and (check_tau0 or type(tau0) is not np.ndarray):
-        tau0 = _finite(tau0, t.robot.num_actuated, "tau0")
-    if damping == 0:
-        lg, rc = t._gram
-        if lg is None or rc < rcond:
-            t.check_rank(rcond)  # raises, with the rank and condition number
-        tau = ideal_from_gram(t, lg, force, tau0)
-    else:
-        tau = _ideal(t, force, tau0, damping)
-    if not isfinite(float(tau.dot(tau))) and not np.isfinite(tau).all():
-        # the inputs are finite but an intermediate overflowed: the mapping is linear in
-        # (F, Γ₀), so solve at unit scale and scale back
-        with np.errstate(over="ignore", invalid="ignore"):
-            scale = max(
-                float(np.abs(force).max(initial=0.0)),
-                0.0 if tau0 is None else float(np.abs(tau0).max(initial=0.0)),
-            )
-            tau = _ideal(t, force / scale, None if tau0 is None else tau0 / scale, damping) * scale
-        _check_overflow(tau, "the ideal torques", force=force, tau0=tau0)
-    return tau
-
-
-_F64 = np.dtype(np.float64)
-
-
-def _finite(value, size: int, what: str) -> np.ndarray:
-    """``as_vector`` with a fast path for a finite float64 vector of the right shape (not copied:
-    the mappings do not modify their inputs)."""
-    if (
-        type(value) is np.ndarray
-        and value.dtype == _F64
-        and value.shape == (size,)
-        and isfinite(value.dot(value))
-    ):  # finite only when every entry is (else: the full check)
-        return value
-    return as_vector(value, size, what)
-
-
-def ideal_from_gram(t: TaskTerms, lg: np.ndarray, force: np.ndarray, tau0: np.ndarray | None) -> np.ndarray:
-    """The ideal torques Γ_a = (Jᵏ)ᵀ F + (Nᵏ)ᵀ Γ₀ (Eq. 24–25) of X of full rank, without checks.
-
-    Γ = Γ₀ + Ĵᵀ G⁻¹ (Λ⁻¹ F − Y_aᵀ Γ₀), G = Dᵀ D = Ĵ Y_a with ``lg`` its lower Cholesky factor L_G
-    (``t._gram[0]``). The same torques as the form of the module doc: L_M D = M Y_a = Ĵᵀ and
-    Dᵀ L_M⁻¹ = Y_aᵀ, so L_M [D G⁻¹ Λ⁻¹ F + (I − D G⁻¹ Dᵀ) L_M⁻¹ Γ₀] = Ĵᵀ G⁻¹ Λ⁻¹ F + Γ₀ − Ĵᵀ G⁻¹ Y_aᵀ Γ₀.
-
-    The per-step path of the controllers and of :func:`ideal_from_terms`: ``force`` (m; N or N·m)
-    and ``tau0`` (k; N or N·m, or None for zero) are float64 vectors of the right shape, taken as
-    they are (a non-finite result is the caller's to check). One compiled call
-    (:meth:`wbc._fused.FusedCore.ideal`) when the terms come from the compiled core and ``lg`` is
-    its factor of G. Returns Γ_a (k; N or N·m).
-    """
-    if tau0 is not None and tau0.shape[0] == force.shape[0]:
-        # k = m and X has full rank (the exact path): its null space is {0}, so (Nᵏ)ᵀ Γ₀ = 0
-        # exactly; the formula would leave rounding of order ε‖Γ₀‖ instead
-        tau0 = None
-    fused = t.__dict__.get("_fused")
-    if fused is not None and lg is not None and lg is fused.gram_factor:
-        return fused.ideal(force, tau0)
-    # (ndarray.dot: the same products as @, bit for bit, without the matmul dispatch)
-    xdd = t.inverse_task_inertia.dot(force)  # desired task acceleration Λ⁻¹ F
-    if tau0 is not None:
-        xdd -= t._ya.T.dot(tau0)
-    w, _ = _potrs(lg, xdd, 1)  # lower=1 (positional: keywords cost ~0.2 µs a call)
-    tau = t._jhat_t.dot(w)
-    if tau0 is not None:
-        tau += tau0
-    return tau
-
-
-def _ideal(t: TaskTerms, force: np.ndarray, tau0: np.ndarray | None, damping: float) -> np.ndarray:
-    """Γ_a = L_M [ D (DᵀD)⁻¹ Λ⁻¹ F + (I − P_D) L_M⁻¹ Γ₀ ] (damped when ``damping > 0``)."""
-    d = t.actuated_task_map  # k × m
-    xdd = t.inverse_task_inertia @ force  # desired task acceleration Λ⁻¹ F
-    if damping == 0:
-        lg = t.gram_cholesky[0]
-        y = d @ linalg.cho_solve(lg, xdd)  # (Dᵀ)⁺ ẍ = D (DᵀD)⁻¹ ẍ
-    else:
-        g = d.T @ d
-        lam2 = damping * damping * max(float(np.trace(g)), 1e-300)
-        y = d @ np.linalg.solve(g + lam2 * np.eye(g.shape[0]), xdd)
-    lm = t.actuated_inertia_cholesky  # R = L_M⁻¹
-    if tau0 is not None and damping == 0 and d.shape[0] == d.shape[1]:
-        tau0 = None  # D square and invertible: I − P_D = 0, Γ₀ contributes nothing (as ideal_from_gram)
-    if tau0 is not None:
-        r_tau0 = linalg.tri_solve(lm, tau0, lower=True)
-        if damping == 0:
-            y += r_tau0 - d @ linalg.cho_solve(t.gram_cholesky[0], d.T @ r_tau0)
-        else:
-            g = d.T @ d
-            y += r_tau0 - d @ np.linalg.lstsq(g, d.T @ r_tau0, rcond=None)[0]
-    return lm @ y  # Γ = R⁻¹ y
-
-
-def _check_overflow(value: np.ndarray, what: str, **inputs) -> None:
-    """Raise InvalidInputError when finite inputs gave a non-finite result (float64 overflow)."""
-    if np.isfinite(value).all():
-        return
-    sizes = ", ".join(
-        f"max |{name}| = {float(np.abs(x).max(initial=0.0)):.3g}"
-        for name, x in inputs.items()
-        if x is not None
-    )
-    raise InvalidInputError(
-        f"{what} overflow float64 ({sizes}): the inputs are finite but too large for this "
-        "configuration; scale them down (forces in N or N·m, torques in N or N·m)"
-    )
-
-
 def achieved_force(
     robot: Robot,
     q: ArrayLike,
@@ -304,8 +240,15 @@ def achieved_force(
     *,
     damping: float = 0.0,
     terms: TaskTerms | None = None,
+    contacts=None,
+    hold: bool | None = None,
+    v: ArrayLike | None = None,
 ) -> np.ndarray:
     """F = J̄ᵀ Sᵀ Γ_a (Eq. 23): the end-effector force produced by actuated torques.
+
+    With ``contacts`` the force of the torques with the contacts held, F = X_c (Γ − Γ_h) (C6;
+    ``hold=True``, the default: the force beyond holding, what :func:`ideal_torques` with the
+    same contacts asks for) or X_c Γ (``hold=False``); ``v`` enters Γ_h.
 
     Physically: applied to the robot at rest with gravity off, the torques cause the task
     acceleration ẍ = (J A⁻¹ Sᵀ) Γ_a, and F = Λ ẍ with Λ = (J A⁻¹ Jᵀ)⁻¹ (Eq. 19).
@@ -323,7 +266,17 @@ def achieved_force(
     Raises:
         RankDeficientError: J A⁻¹ Jᵀ is singular (a kinematic singularity of the task frame)
             and ``damping`` is 0.
+        InvalidInputError: bad shapes or values; ``hold`` or ``v`` without contacts, ``damping``
+            with them.
     """
+    if contacts is not None:
+        if as_positive(damping, "damping", allow_zero=True) > 0:
+            raise InvalidInputError("damping applies without contacts (Λ_t of the contacts is exact)")
+        return contact_force(
+            robot, q, task, contacts, tau, v=v, hold=True if hold is None else hold, terms=terms
+        )
+    if hold is not None or v is not None:
+        raise InvalidInputError("hold and v apply only with contacts (achieved_force(..., contacts=[...]))")
     t = _terms(robot, q, task, terms)
     tau = as_vector(tau, robot.num_actuated, "tau")
     damping = as_positive(damping, "damping", allow_zero=True)

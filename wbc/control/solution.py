@@ -5,11 +5,10 @@ produce and the one asked for, the status, what the solver did, the limits that 
 problem the step answered, so that :meth:`SolutionBase.check` and
 :meth:`SolutionBase.is_optimal` verify the KKT conditions of that problem from the data alone
 (:mod:`wbc.control.optimality`: primal residual, dual residual, duality gap, as qpsolvers'
-``Solution`` reports them). :class:`Solution` is the result of
-:class:`wbc.control.qp.QPController` (the lexicographic problem: force error, then the
-null-space term), :class:`ContactSolution` that of
-:class:`wbc.control.contact_qp.ContactQPController` (the contact QP (Q1), with the contact forces
-and the cone margins).
+``Solution`` reports them). :class:`Solution` is the one result of
+:class:`wbc.control.qp.QPController`, with or without contacts: without, the lexicographic
+problem (force error, then the null-space term); with ``contacts=``, the contact QP (Q1), and the
+contact forces and cone margins are filled in. ``ContactSolution`` is a thin alias of it.
 
 A result always carries finite torques: when the QP cannot be solved (NaN input, an infeasible
 problem, a solver that did not converge or failed) it holds the fallback torques, says why in
@@ -177,27 +176,50 @@ class SolutionBase:
 
 @dataclass(eq=False, repr=False, slots=True, kw_only=True)
 class Solution(SolutionBase):
-    """The result of :class:`wbc.control.qp.QPController` (attributes of :class:`SolutionBase`).
+    """The result of :class:`wbc.control.qp.QPController` (attributes of :class:`SolutionBase`, and
+    those below), with or without contacts.
 
-    ``force`` is F = J̄ᵀ Sᵀ Γ_a (Eq. 23), computed on first access (a control loop that does not
-    read it does not pay for it). :meth:`check` verifies the lexicographic problem of
+    Without contacts ``force`` is F = J̄ᵀ Sᵀ Γ_a (Eq. 23), computed on first access (a control loop
+    that does not read it does not pay for it); :meth:`check` verifies the lexicographic problem of
     :mod:`wbc.control.qp`: the force error in the Λ⁻¹ metric first (or the equality of
-    ``exact_force``), then the null-space term among its minimisers. ``polished`` there means
-    the lexicographic optimum verified by its KKT conditions (the ideal torques within the limits,
-    the active-set method's answer, or the backend's answer refined by the polish).
+    ``exact_force``), then the null-space term among its minimisers. ``polished`` there means the
+    lexicographic optimum verified by its KKT conditions (the ideal torques within the limits, the
+    active-set method's answer, or the backend's answer refined by the polish).
+
+    With contacts (``contacts`` not empty) ``force`` is the task force of the torques: X_c (Γ − Γ_h)
+    with ``hold=True`` (the force beyond holding — what ``force_desired`` asks for), X_c Γ with
+    ``hold=False``; :meth:`check` verifies the contact QP (Q1) of
+    :mod:`wbc.control.contact_qp_problem`, torque limits and cone rows. ``fallback`` torques may
+    violate the cones: ``cone_margin`` < 0 says by how much.
 
     Attributes:
         solver: name of the backend (``"proxsuite"``, ``"osqp"``, …).
-        acceleration: q̈ = A⁻¹ (Sᵀ Γ_a − h(q, v)) (nv; m/s² or rad/s²), the joint accelerations
-            of the dynamics equality at these torques; None when q or v was not finite. Computed
-            on first access (``_acceleration`` may be a zero-argument callable).
+        acceleration: q̈ (nv; m/s² or rad/s²) the torques cause: A⁻¹ (Sᵀ Γ_a − h(q, v)) without
+            contacts, the constrained dynamics' q̈ with the contacts held; None when q or v was not
+            finite. Computed on first access (``_acceleration`` may be a zero-argument callable).
         raw: the backend's result object (ProxSuite's live ``Results``, or the
             ``qpsolvers.Solution``), or None when the backend was not called.
+        contacts: the contacts held (:class:`~wbc.model.contacts.Contact`), in stacking order;
+            empty without contacts.
+        contact_forces: stacked λ(Γ) = λ₀ − K Γ of these torques (n_c; N, N·m; contact frames);
+            NaN when the configuration was not finite or the contacts redundant; empty without
+            contacts.
+        cone_margin: min over the cone rows of C λ − b (N; CoP rows scaled by 1/half-size): ≥ 0
+            (to rounding) inside every cone, negative by how much the worst row is violated; +inf
+            without any cone row.
+        active_cones: indices of the cone rows that bind (C λ − b ≤ 1e-9 relative).
+        holding_residual: ``ContactTerms.holding_residual`` (√kg·m/s²; > 0: cannot be held); 0
+            without contacts.
     """
 
     solver: str = ""
     raw: Any = None
     _acceleration: Any = None
+    contacts: tuple = ()
+    contact_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cone_margin: float = float("inf")
+    active_cones: np.ndarray = field(default_factory=_no_limits)
+    holding_residual: float = 0.0
 
     _REPR: ClassVar[tuple[str, ...]] = (
         "tau",
@@ -215,43 +237,7 @@ class Solution(SolutionBase):
         "polished",
         "total_time",
     )
-
-    @property
-    def acceleration(self) -> np.ndarray | None:
-        """q̈ = A⁻¹ (Sᵀ Γ_a − h(q, v)) (nv; m/s² or rad/s²), or None (see the class doc)."""
-        if callable(self._acceleration):
-            self._acceleration = self._acceleration()
-        return self._acceleration
-
-
-@dataclass(eq=False, repr=False, slots=True, kw_only=True)
-class ContactSolution(SolutionBase):
-    """The result of :class:`wbc.control.contact_qp.ContactQPController` (attributes of
-    :class:`SolutionBase`, and those below).
-
-    ``force`` is the task force of the torques: X_c (Γ − Γ_h) with ``hold=True`` (the force beyond
-    holding — what ``force_desired`` asks for), X_c Γ with ``hold=False``. :meth:`check` verifies
-    the contact QP (Q1) of :mod:`wbc.control.contact_qp_problem`, torque limits and cone rows.
-    ``fallback`` torques may violate the cones: ``cone_margin`` < 0 says by how much.
-
-    Attributes:
-        contact_forces: stacked λ(Γ) = λ₀ − K Γ of these torques (n_c; N, N·m; contact frames);
-            NaN when the configuration was not finite or the contacts redundant.
-        cone_margin: min over the cone rows of C λ − b (N; CoP rows scaled by 1/half-size): ≥ 0
-            (to rounding) inside every cone, negative by how much the worst row is violated; +inf
-            without any cone row.
-        active_cones: indices of the cone rows that bind (C λ − b ≤ 1e-9 relative).
-        holding_residual: ``ContactTerms.holding_residual`` (√kg·m/s²; > 0: cannot be held).
-        contacts: the contacts held (:class:`~wbc.model.contacts.Contact`), in stacking order.
-    """
-
-    contact_forces: np.ndarray
-    cone_margin: float = float("inf")
-    active_cones: np.ndarray = field(default_factory=_no_limits)
-    holding_residual: float = 0.0
-    contacts: tuple = ()
-
-    _REPR: ClassVar[tuple[str, ...]] = (
+    _CONTACT_REPR: ClassVar[tuple[str, ...]] = (
         "tau",
         "contact_forces",
         "force",
@@ -264,9 +250,25 @@ class ContactSolution(SolutionBase):
         "message",
     )
 
+    def __repr__(self) -> str:
+        names = self._CONTACT_REPR if self.contacts else self._REPR
+        return f"{type(self).__name__}({', '.join(f'{n}={getattr(self, n)!r}' for n in names)})"
+
+    @property
+    def acceleration(self) -> np.ndarray | None:
+        """q̈ the torques cause (nv; m/s² or rad/s²), or None (see the class doc)."""
+        if callable(self._acceleration):
+            self._acceleration = self._acceleration()
+        return self._acceleration
+
     def forces_by_contact(self) -> dict[str, np.ndarray]:
-        """The contact forces per contact frame (3 or 6 components each)."""
+        """The contact forces per contact frame (3 or 6 components each); empty without contacts."""
         return {
             c.frame: f
             for c, f in zip(self.contacts, split_forces(self.contacts, self.contact_forces), strict=True)
         }
+
+
+ContactSolution = Solution
+"""A thin alias: the result of the QP controller with contacts is :class:`Solution` itself (its
+contact fields filled in)."""

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.linalg.lapack import dgeqrf, dorgqr
 
 from wbc.dynamics.contact_task import ContactTaskTerms
-from wbc.dynamics.terms import cached_property
+from wbc.dynamics.task_terms import cached_property
 from wbc.util import linalg
 
 HOLD_RCOND = 1e-10

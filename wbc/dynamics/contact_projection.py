@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgeqrf, dorgqr
 
-from wbc.dynamics.terms import TaskTerms, cached_property
+from wbc.dynamics.task_terms import TaskTerms, cached_property
 from wbc.exceptions import InvalidInputError, RankDeficientError
 from wbc.model.contacts import Contact
 from wbc.model.robot import Robot

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg.lapack import dgeqrf, dgesdd
 
 from wbc.dynamics.contact_projection import ContactProjection, upper_triangle
-from wbc.dynamics.terms import DEFAULT_RCOND, cached_property
+from wbc.dynamics.task_terms import DEFAULT_RCOND, cached_property
 from wbc.exceptions import RankDeficientError
 from wbc.util import linalg
 

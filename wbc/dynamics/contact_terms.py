@@ -68,7 +68,7 @@ from wbc._native import _fused
 from wbc.dynamics.contact_holding import HOLD_RCOND, ContactHoldingTerms
 from wbc.dynamics.contact_projection import CONTACT_RCOND, RedundantContactsError, contact_frame_ids
 from wbc.dynamics.contact_task import TaskBlockedError
-from wbc.dynamics.terms import TaskTerms, compute_terms
+from wbc.dynamics.task_terms import TaskTerms, compute_task_terms
 from wbc.exceptions import InvalidInputError
 from wbc.model.contacts import as_contacts
 from wbc.model.robot import Robot
@@ -80,6 +80,7 @@ __all__ = [
     "ContactTerms",
     "RedundantContactsError",
     "TaskBlockedError",
+    "build_contact_terms",
     "compute_contact_terms",
     "contact_frame_ids",
 ]
@@ -160,7 +161,7 @@ def _same_objects(a: list, b: tuple) -> bool:
     return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
 
 
-def compute_contact_terms(
+def build_contact_terms(
     robot: Robot,
     q: ArrayLike,
     task: Task,
@@ -205,7 +206,7 @@ def compute_contact_terms(
         ids = cache.contact_frames
     contacts, frame_ids = ids[1], ids[2]
     if terms is None:
-        terms = compute_terms(robot, q, task, v)
+        terms = compute_task_terms(robot, q, task, v)
     elif not (q is terms.q and (v is terms.v or (v is None and terms.v is None))):
         if not isinstance(terms, TaskTerms) or terms.robot is not robot or terms.task != task:
             raise InvalidInputError("terms were computed for another robot or task")
@@ -229,3 +230,18 @@ def compute_contact_terms(
         out._qr  # noqa: B018  (RedundantContactsError now, not at the first use)
     cache.store_contact_terms(key, out)
     return out
+
+
+def compute_contact_terms(
+    robot: Robot,
+    q: ArrayLike,
+    task: Task,
+    contacts,
+    v: ArrayLike | None = None,
+    *,
+    terms: TaskTerms | None = None,
+) -> ContactTerms:
+    """A thin alias (contacts fourth) of ``compute_terms(robot, q, task, v, contacts=contacts,
+    terms=terms)`` (:func:`wbc.dynamics.terms.compute_terms`), which calls
+    :func:`build_contact_terms`."""
+    return build_contact_terms(robot, q, task, contacts, v, terms=terms)

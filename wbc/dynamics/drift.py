@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from wbc.dynamics.terms import TaskTerms
+from wbc.dynamics.task_terms import TaskTerms
 from wbc.model.robot import Robot
 from wbc.model.task import Task
 from wbc.model.task_stack import TaskStack, as_task

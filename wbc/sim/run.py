@@ -71,14 +71,14 @@ def prepare(scenario: Scenario, seed: int = 0) -> RunSetup:
             key="task.axes",
         )
     if scenario.contacts:
-        from wbc.dynamics.contact_terms import TaskBlockedError, compute_contact_terms
+        from wbc.dynamics.contact_terms import TaskBlockedError, build_contact_terms
         from wbc.sim.contact_plant import build_contact_plant, contact_initial_state
 
         q0, v0 = contact_initial_state(robot, scenario, seed)
         _controllers(scenario, robot, task, q0)
         build_contact_plant(plant or robot, scenario, q0)
         try:  # a task the contacts hold still: refused here, not at the first step of the run
-            compute_contact_terms(robot, q0, task, scenario.contacts, v0)._check_task()
+            build_contact_terms(robot, q0, task, scenario.contacts, v0)._check_task()
         except TaskBlockedError as exc:
             raise ScenarioError(
                 f"task.frame {task.frame!r} with these contacts: {exc}",

@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-from wbc.dynamics.contact_terms import compute_contact_terms
+from wbc.dynamics.contact_terms import build_contact_terms
 from wbc.exceptions import ModelError
 from wbc.model.contacts import Contact
 from wbc.model.robot import Robot
@@ -69,7 +69,7 @@ class WholeBodyState:
         self.inverse_inertia = cho_solve(self._chol, np.eye(robot.nv))
         k = robot.num_actuated
         if contacts:
-            ct = compute_contact_terms(robot, q, Task(contacts[0].frame), contacts, v)  # validates
+            ct = build_contact_terms(robot, q, Task(contacts[0].frame), contacts, v)  # validates
             jc, dc = ct.contact_jacobian.copy(), ct.contact_drift.copy()
             y = cho_solve(self._chol, jc.T)
             lam_c = np.linalg.inv(jc @ y)
