@@ -234,6 +234,10 @@ class ContactQP(QPControllerBase):
         self._qp = None
         self._work = None  # (row key, working set) of the last polished or active-set step
 
+    def set_torque_limits(self, limits) -> None:
+        """Replace the torque limits (same forms as the constructor; None: follow the robot)."""
+        self._limits = None if limits is None else parse_torque_limits(limits, self.robot.num_actuated)
+
     @property
     def limit_data(self) -> None:
         """None: the contact QP keeps no :class:`~wbc.control.active_set.TorqueLimits` (its
@@ -631,7 +635,12 @@ class ContactQP(QPControllerBase):
         zin = np.zeros(n_in) if zin is None or np.size(zin) != n_in else np.asarray(zin, dtype=float)
         zb = getattr(sol, "z_box", None)
         zb = np.zeros(k) if zb is None or np.size(zb) != k else np.asarray(zb, dtype=float)
-        return x, np.concatenate((zin, zb)), status, name, iters, elapsed, message, sol
+        duals = np.concatenate((zin, zb))
+        # an interior-point backend's multipliers of inactive rows are small but not zero: the
+        # polish starts from the rows whose multiplier matters (and those at their bound)
+        top = float(np.abs(duals).max(initial=0.0))
+        duals[np.abs(duals) <= 1e-6 * top] = 0.0
+        return x, duals, status, name, iters, elapsed, message, sol
 
     # ------------------------------------------------------------------ results and fallbacks
     def _fallback_torques(self, ct, ideal, lower, upper) -> np.ndarray:
