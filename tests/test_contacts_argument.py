@@ -246,3 +246,36 @@ def test_an_empty_contact_list_is_no_contact_for_the_mappings():
     assert np.array_equal(
         wbc.generalized_jacobian(robot, q, task, contacts=()), wbc.generalized_jacobian(robot, q, task)
     )
+
+
+# ---------------------------------------------------------------- QPController and the whole-body controller
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    root=st.sampled_from(["free_flyer", "fixed"]),
+    passive=st.integers(0, 1),
+    limit=st.floats(0.5, 5.0),
+)
+def test_qp_controller_is_the_whole_body_controller_with_one_force_task(seed, root, passive, limit):
+    """With one force task, no contacts, no compensation and binding torque limits, the QP
+    controller's lexicographic optimum (force error in the Λ⁻¹ metric, then the Φ-closest to Γ₀
+    among its minimisers) is the whole-body controller's (a force level, then the acceleration
+    energy): over the minimisers X Γ is fixed, so ‖(I − EEᵀ) R (Γ − Γ₀)‖² and ‖R (Γ − Γ₀)‖² differ
+    by a constant and the two secondaries have the same minimiser."""
+    robot, _ = random_robot(seed, root=root, n_joints=6, passive_mid=passive, torque_limit=limit)
+    rng = np.random.default_rng(seed)
+    q = robot.random_configuration(rng)
+    v = rng.normal(scale=0.1, size=robot.nv)
+    force = rng.normal(scale=20.0, size=3)
+    tau0 = rng.normal(scale=0.3 * limit, size=robot.num_actuated)
+    try:
+        t = wbc.compute_terms(robot, q, wbc.Task("ee"))
+        t.check_rank()
+    except wbc.WbcError:
+        assume(False)
+    assume(float(np.linalg.cond(t.torque_to_force @ t.torque_to_force.T)) < 1e6)
+    qp = QPController(robot, wbc.Task("ee")).solve(q, v, force, tau0)
+    wb = wbc.WholeBodyController(robot, [wbc.ForceTask("ee", force=force)]).solve(q, v, tau0)
+    assert qp.success and wb.status == "solved"
+    assume(qp.solver_status != "skipped")  # the limits bind (else both are ideal_torques, tested elsewhere)
+    assert np.abs(qp.tau - wb.tau).max() <= 1e-6 * max(1.0, float(np.abs(qp.tau).max()))
