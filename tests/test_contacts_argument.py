@@ -72,7 +72,7 @@ def test_qp_controller_with_contacts_is_the_contact_qp(humanoid, mu, force, limi
     one = QPController(robot, TASK, limit, contacts=cs)
     alias = ContactQPController(robot, TASK, cs, torque_limits=limit)
     assert isinstance(one, QPController) and isinstance(alias, QPController)
-    assert isinstance(one.problem, ContactQP) and isinstance(QPController(robot, TASK).problem, FreeQP)
+    assert type(one) is ContactQP and type(QPController(robot, TASK)) is FreeQP
     a, b = one.solve(q, v, force), alias.solve(q, v, force=force)
     assert type(a) is Solution and ContactSolution is Solution and wbc.ContactSolution is wbc.Solution
     assert np.array_equal(a.tau, b.tau) and a.solver_status == b.solver_status
@@ -82,7 +82,6 @@ def test_qp_controller_with_contacts_is_the_contact_qp(humanoid, mu, force, limi
     qdd, lam = constrained_dynamics(robot, cs, q, v, a.tau)
     assert np.allclose(a.acceleration, qdd, rtol=1e-8, atol=1e-8 * max(1.0, float(np.abs(qdd).max())))
     assert np.allclose(a.contact_forces, lam, rtol=1e-9, atol=1e-7)
-    assert "contacts=" in repr(one)
 
 
 @pytest.mark.parametrize("solver", ["daqp", "quadprog", "clarabel"])
@@ -118,31 +117,38 @@ def test_backend_answer_unpolished_and_cold_proxsuite(humanoid):
     warm = QPController(robot, TASK, 1e4, contacts=cs, shortcut=False).solve(q, v, force)
     cold = QPController(robot, TASK, 1e4, contacts=cs, shortcut=False, warm_start=False)
     sol = cold.solve(q, v, force)
-    assert sol.success and sol.polished and cold.problem._qp is None  # nothing kept: cold
+    assert sol.success and sol.polished and cold._qp is None  # nothing kept: cold
     assert np.abs(sol.tau - warm.tau).max() <= 1e-8 * np.abs(warm.tau).max()
     raw = QPController(robot, TASK, 1e4, "daqp", contacts=cs, shortcut=False, polish=False).solve(q, v, force)
     assert raw.success and not raw.polished
     assert np.abs(raw.tau - warm.tau).max() <= 1e-5 * np.abs(warm.tau).max()
 
 
-def test_the_controller_copies_pickles_and_forwards(humanoid):
+def test_the_controller_copies_and_pickles(humanoid):
+    """Deep copies and pickles solve as the original (ProxSuite and a qpsolvers backend, with and
+    without contacts); a shallow copy's settings are its own."""
     robot, q = humanoid
     cs = feet(0.05)
     v = np.zeros(robot.nv)
     force = np.array([0.0, 300.0, 0.0])
-    for ctrl in (QPController(robot, TASK, 1e4, contacts=cs), QPController(robot, TASK, 50.0)):
+    for ctrl in (
+        QPController(robot, TASK, 1e4, contacts=cs),
+        QPController(robot, TASK, 1e4, "daqp", contacts=cs),
+        QPController(robot, TASK, 50.0),
+        QPController(robot, TASK, 50.0, "daqp"),
+    ):
         first = ctrl.solve(q, v, force)
         for other in (copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))):
-            assert type(other) is QPController and type(other.problem) is type(ctrl.problem)
+            assert type(other) is type(ctrl) and other.solver == ctrl.solver
             # (the copy keeps the working set: it may take the active-set path where the first
-            # step ran ProxSuite; both are the optimum, to the 1e-8 of the internal-force directions)
+            # step ran the backend; both are the optimum, to the 1e-8 of the internal-force directions)
             assert np.abs(other.solve(q, v, force).tau - first.tau).max() <= 1e-7 * np.abs(first.tau).max()
-        ctrl.shortcut = False  # forwarded to the problem
-        assert ctrl.problem.shortcut is False and ctrl.shortcut is False
+        shallow = copy.copy(ctrl)
+        shallow.shortcut = False
+        assert ctrl.shortcut is True
         ctrl.set_torque_limits(20.0)
         assert np.array_equal(ctrl.torque_upper, np.full(robot.num_actuated, 20.0))
-        with pytest.raises(AttributeError):
-            ctrl.no_such_attribute  # noqa: B018
+    assert "contacts=" in repr(QPController(robot, TASK, contacts=cs))
 
 
 # ---------------------------------------------------------------- the mappings
@@ -279,3 +285,40 @@ def test_qp_controller_is_the_whole_body_controller_with_one_force_task(seed, ro
     assert qp.success and wb.status == "solved"
     assume(qp.solver_status != "skipped")  # the limits bind (else both are ideal_torques, tested elsewhere)
     assert np.abs(qp.tau - wb.tau).max() <= 1e-6 * max(1.0, float(np.abs(qp.tau).max()))
+
+
+def test_bad_contact_arguments_get_project_errors(humanoid):
+    robot, q = humanoid
+    f = np.zeros(3)
+    bad = wbc.InvalidInputError
+    for call in (
+        lambda: wbc.ideal_torques(robot, q, TASK, f, contacts=5),
+        lambda: QPController(robot, TASK, contacts=5),
+        lambda: wbc.generalized_jacobian(robot, q, TASK, contacts=5),
+    ):
+        with pytest.raises(bad, match="contacts must be a wbc.Contact or a sequence"):
+            call()
+    two = [TASK, wbc.Task("left_palm")]
+    with pytest.raises(bad, match="with contacts the task is one wbc.Task"):
+        wbc.ideal_torques(robot, q, two, np.zeros(6), contacts=FEET)
+    with pytest.raises(bad, match="with contacts the task is one wbc.Task"):
+        wbc.compute_terms(robot, q, two, contacts=FEET)
+    ct = wbc.compute_terms(robot, q, TASK, contacts=FEET)
+    with pytest.raises(bad, match="terms must be the wbc.TaskTerms"):
+        wbc.compute_terms(robot, q, TASK, contacts=FEET, terms=ct)
+    with pytest.raises(bad, match="terms must be the wbc.TaskTerms"):
+        QPController(robot, TASK).solve(q, None, f, terms=ct)
+    # a non-finite velocity: flagged fallback, and no made-up acceleration
+    v = np.zeros(robot.nv)
+    v[3] = np.nan
+    sol = QPController(robot, TASK, contacts=FEET).solve(q, v, np.array([1.0, 0.0, 0.0]))
+    assert sol.status == "invalid_input" and sol.fallback and sol.acceleration is None
+    # hold=None is the default (True), as in the mappings
+    assert QPController(robot, TASK, contacts=FEET, hold=None).hold is True
+
+
+def test_the_alias_is_importable_where_it_was():
+    from wbc.control import contact_qp
+
+    assert contact_qp.ContactQPController is wbc.ContactQPController
+    assert issubclass(wbc.ContactQPController, QPController)

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import wbc
 from wbc.control.controllers import make_controller
-from wbc.dynamics import terms as terms_module
+from wbc.dynamics import task_terms as terms_module
 from wbc.dynamics.terms import compute_terms
 from wbc.model.random_robots import random_robot
 

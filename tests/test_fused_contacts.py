@@ -18,7 +18,7 @@ from test_contact_terms import constrained_dynamics  # the reference: pin.constr
 import wbc
 from wbc.control.contact_controllers import POSTURE_RIDGE, make_contact_controllers
 from wbc.control.contact_mappings import contact_ideal_torques
-from wbc.dynamics import terms as terms_module
+from wbc.dynamics import task_terms as terms_module
 from wbc.dynamics.contact_terms import (
     ContactTerms,
     RedundantContactsError,

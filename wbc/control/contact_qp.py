@@ -78,7 +78,6 @@ from wbc.control.qp_backends import (
     qpsolvers_status,
 )
 from wbc.control.qp_common import (
-    QPControllerBase,
     as_vector,
     check_positive,
     check_robot_task,
@@ -87,6 +86,7 @@ from wbc.control.qp_common import (
     non_finite_message,
     scale_into,
 )
+from wbc.control.qp_controller import QPController
 from wbc.control.solution import ContactSolution, Solution  # noqa: F401  (ContactSolution re-exported)
 from wbc.dynamics.contact_terms import (
     ContactTerms,
@@ -105,6 +105,7 @@ __all__ = [
     "DEFAULT_MOTION_WEIGHT",
     "DEFAULT_SECONDARY_WEIGHT",
     "ContactQP",
+    "ContactQPController",
     "ContactQPMatrices",
     "ContactSolution",
 ]
@@ -123,6 +124,8 @@ HOLD_FLAG = 1e-6
 """``holding_residual`` above this fraction of the acceleration at zero torque is said in
 ``Solution.message`` (the robot cannot be held still by its contacts and actuators)."""
 
+_NO_ACCELERATION: Any = object()  # (_finish: "compute q̈ from the terms"; None: not finite)
+
 PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
 
 _RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 200, "max_iter_in": 50}
@@ -132,7 +135,7 @@ feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum
 its time (an uncapped recheck of one hostile input ran 2.5 million inner iterations, 38 s)."""
 
 
-class ContactQP(QPControllerBase):
+class ContactQP(QPController, kind="contacts"):
     """The torque-limited QP with contact forces, friction cones and CoP limits (module doc), behind
     :class:`~wbc.control.qp.QPController`: ``QPController(robot, task, torque_limits, solver,
     contacts=contacts, ...)`` builds one and calls it. One persistent ProxSuite problem is kept
@@ -175,11 +178,11 @@ class ContactQP(QPControllerBase):
         self,
         robot: Robot,
         task: Task,
-        contacts,
         torque_limits=None,
         solver: str = NATIVE_SOLVER,
         *,
-        hold: bool = True,
+        contacts=(),
+        hold: bool | None = True,
         secondary_weight: float = DEFAULT_SECONDARY_WEIGHT,
         motion_weight: float = DEFAULT_MOTION_WEIGHT,
         warm_start: bool = True,
@@ -205,7 +208,7 @@ class ContactQP(QPControllerBase):
         check_positive(
             secondary_weight=secondary_weight, motion_weight=motion_weight, damping=damping, rcond=rcond
         )
-        self.hold = bool(hold)
+        self.hold = True if hold is None else bool(hold)
         self.secondary_weight = float(secondary_weight)
         self.motion_weight = float(motion_weight)
         self.damping = float(damping)
@@ -386,6 +389,7 @@ class ContactQP(QPControllerBase):
                 damped=damped,
                 message=non_finite_message(bad)
                 + "; fallback torques (non-finite entries taken as 0; module doc)",
+                _acceleration=None if bad_v else _NO_ACCELERATION,
                 _problem=UnstatedProblem(*limits, non_finite_message(bad)),
             )
         lam = ct.contact_forces(ideal)
@@ -681,6 +685,9 @@ class ContactQP(QPControllerBase):
         )
 
     def _finish(self, start, ct: ContactTerms, tau, force_desired, *, lam=None, gap=None, **kw) -> Solution:
+        acceleration = kw.pop("_acceleration", _NO_ACCELERATION)
+        if acceleration is _NO_ACCELERATION:  # the constrained q̈ of tau, evaluated on first access
+            acceleration = partial(ct.acceleration, tau)
         lam = ct.contact_forces(tau) if lam is None else lam
         lower, upper = self.torque_lower, self.torque_upper
         applied = tau - ct._holding[0] if self.hold else tau
@@ -710,7 +717,7 @@ class ContactQP(QPControllerBase):
             tau=tau,
             contact_forces=lam,
             _force=force,
-            _acceleration=partial(ct.acceleration, tau),
+            _acceleration=acceleration,
             force_desired=force_desired,
             cone_margin=margin,
             active_cones=active_cones,
@@ -723,3 +730,23 @@ class ContactQP(QPControllerBase):
         return Solution(
             contacts=self.contacts, solver=self.solver, total_time=time.perf_counter() - start, **kw
         )
+
+
+class ContactQPController(ContactQP):
+    """A thin alias, contacts third: ``ContactQPController(robot, task, contacts, torque_limits=None,
+    **options)`` is ``QPController(robot, task, torque_limits, contacts=contacts, **options)``
+    (``contacts=None`` here: the contact problem with no contact, ``contacts=()``); ``solve`` also
+    takes the desired force as ``force=``."""
+
+    def __init__(self, robot: Robot, task: Task, contacts, torque_limits=None, **options):
+        super().__init__(robot, task, torque_limits, contacts=() if contacts is None else contacts, **options)
+
+    def solve(self, q, v, force_desired=None, tau0=None, *, terms=None, force=None) -> Solution:
+        """:meth:`QPController.solve` (``force=`` is accepted for ``force_desired``)."""
+        if force is not None:
+            if force_desired is not None:
+                raise InvalidInputError("give the desired force once (force_desired or force)")
+            force_desired = force
+        elif force_desired is None:
+            raise InvalidInputError("solve needs the desired force: solve(q, v, force_desired)")
+        return super().solve(q, v, force_desired, tau0, terms=terms)

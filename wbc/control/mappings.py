@@ -49,7 +49,7 @@ from wbc.control.contact_mappings import (
 )
 from wbc.control.ideal_core import _check_overflow, _finite, ideal_from_gram, ideal_from_terms
 from wbc.dynamics.drift import compensation
-from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, compute_terms
+from wbc.dynamics.task_terms import DEFAULT_RCOND, TaskTerms, compute_task_terms
 from wbc.exceptions import InvalidInputError
 from wbc.model.robot import Robot
 from wbc.model.task import Task
@@ -78,7 +78,7 @@ def _terms(robot: Robot, q, task: TaskLike, terms: TaskTerms | None, v=None) -> 
         if terms.robot is not robot or (terms.task is not task and terms.task != task):
             raise InvalidInputError("terms were computed for another robot or task")
         return terms
-    return compute_terms(robot, q, task, v)
+    return compute_task_terms(robot, q, task, v)
 
 
 def generalized_jacobian(

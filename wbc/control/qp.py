@@ -135,7 +135,7 @@ from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits
-from wbc.control.contact_qp import ContactQP
+from wbc.control.contact_qp import ContactQP, ContactQPController  # noqa: F401  (re-exported)
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
 from wbc.control.polish import polish_lexicographic, polish_weighted
@@ -156,7 +156,6 @@ from wbc.control.qp_common import (
     NO_LIMITS,
     LazyAcceleration,
     LazyForce,
-    QPControllerBase,
     as_vector,
     check_positive,
     check_robot_task,
@@ -164,9 +163,10 @@ from wbc.control.qp_common import (
     non_finite_message,
     scale_into,
 )
+from wbc.control.qp_controller import QPController
 from wbc.control.qp_problem import LexicographicProblem, ReducedProblem, ScaledQP, scaled_qp
 from wbc.control.solution import Solution
-from wbc.dynamics.terms import DEFAULT_RCOND, TaskTerms, compute_terms
+from wbc.dynamics.task_terms import DEFAULT_RCOND, TaskTerms, compute_task_terms
 from wbc.exceptions import InvalidInputError
 from wbc.model.robot import Robot, parse_torque_limits
 from wbc.model.task import Task
@@ -198,156 +198,7 @@ _MSG_TINY = (
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
 
 
-class QPController(QPControllerBase):
-    """The torque-limited QP controller: actuated torques that best produce an end-effector force,
-    on a free-floating (or fixed-base) robot or, with ``contacts``, a robot in contact.
-
-    Build it once per robot, task (and contact set), then call ``solve(q, v, force_desired,
-    tau0=None, *, terms=None)`` at every control step; it returns a
-    :class:`~wbc.control.solution.Solution`. The backend's problem (for the default ProxSuite
-    backend, one persistent dense QP) is kept between steps.
-
-    It holds one problem: :class:`FreeQP` (no contacts: the problem of this module) or, when
-    ``contacts`` is given, :class:`~wbc.control.contact_qp.ContactQP` (the contact QP (Q1) of
-    :mod:`wbc.control.contact_qp_problem`), and forwards every attribute to it (``reset()``,
-    ``set_torque_limits()``, ``matrices()``, ``torque_lower``, the settings, …).
-
-    Args:
-        robot: the robot (any set of passive joints).
-        task: end-effector frame and axes.
-        torque_limits: a k-vector of symmetric limits (N or N·m, ≥ 0), or a ``(lower, upper)``
-            pair with ``lower ≤ 0 ≤ upper``; ``inf`` means unlimited. Default (None): the robot's
-            limits, read at each step (``robot.set_torque_limits`` takes effect at once).
-        solver: ``"proxsuite"`` (default: native, persistent, warm-started ProxSuite dense QP),
-            or any ``qpsolvers`` backend name (``"osqp"``, ``"daqp"``, ``"quadprog"``,
-            ``"clarabel"``, ``"proxqp"``, …).
-        contacts: the contacts held (a :class:`~wbc.model.contacts.Contact` or a sequence of
-            them; an empty sequence states the contact problem with no contact), or None
-            (default): no contact.
-        hold: with contacts: add the holding torques Γ_h (default True); the force asked for is
-            then the force beyond holding.
-        motion_weight: with contacts: w, the weight of the null-space acceleration energy relative
-            to the task-force error (> 0; default 0.1; :mod:`wbc.control.contact_qp_problem`).
-        exact_force: without contacts: make the force a hard equality X Γ_a = F_d instead of a
-            least-squares cost; unreachable forces are then reported ``"infeasible"``.
-        secondary_weight: ε of the secondary term (the null-space term; with contacts the
-            internal-force term) relative to the primary's scale (> 0, dimensionless; default 1e-8).
-        warm_start: ProxSuite only: keep one QP alive and warm-start it with the ideal torques
-            clipped into the limits (default). ``False`` builds a fresh QP at every step with
-            ProxSuite's default initial guess (a cold solve, for comparison). For ``qpsolvers``
-            backends the warm start is passed as ``initvals`` (solvers that support it use it).
-        polish: return the exact optimum, found by an active-set method and verified by the KKT
-            conditions (default True). ``False``: the backend's answer as it is.
-        shortcut: call the backend only when no verified optimum is found without it (default
-            True): the ideal torques when they satisfy every constraint (they are the optimum;
-            ``solver_status="skipped"``), else (with ``polish``) the exact optimum of the
-            active-set method warm-started with the previous step's active set
-            (``solver_status="active_set"``). ``False`` calls the backend every step.
-        damping: damping of the ideal torques used as warm start and fallback when the task map
-            (X, X_c) is rank deficient (> 0; as ``ideal_torques(..., damping=...)``).
-        rcond: relative singular-value threshold of the rank test of the task map.
-        **solver_settings: backend settings, e.g. ``eps_abs=1e-9, max_iter=100`` (ProxSuite's
-            ``QP.settings`` attributes, or keyword arguments of the ``qpsolvers`` backend). They
-            act on the scaled problem (unit-diagonal Hessian, O(1) variables).
-
-    Raises:
-        SolverError: the backend is not installed (the message gives the ``pip install``).
-        InvalidInputError: bad limits, weights, contacts, an unknown backend or setting, or an
-            option that does not apply (``hold`` without contacts, ``exact_force`` with them).
-    """
-
-    def __init__(
-        self,
-        robot: Robot,
-        task: Task,
-        torque_limits=None,
-        solver: str = NATIVE_SOLVER,
-        *,
-        contacts=None,
-        **options,
-    ):
-        if contacts is None:
-            impl: FreeQP | ContactQP = FreeQP(robot, task, torque_limits, solver, **options)
-        else:
-            impl = ContactQP(robot, task, contacts, torque_limits, solver=solver, **options)
-        object.__setattr__(self, "_impl", impl)
-
-    @property
-    def problem(self) -> FreeQP | ContactQP:
-        """The controller's problem and its state: :class:`FreeQP` or
-        :class:`~wbc.control.contact_qp.ContactQP`."""
-        return self._impl
-
-    def solve(
-        self,
-        q: ArrayLike,
-        v: ArrayLike | None,
-        force_desired: ArrayLike,
-        tau0: ArrayLike | None = None,
-        *,
-        terms=None,
-    ) -> Solution:
-        """Actuated torques for one control step.
-
-        Args:
-            q: configuration (nq; Pinocchio convention, quaternion x, y, z, w).
-            v: velocity (nv; m/s or rad/s), or None for zero. Without contacts it enters only
-                ``Solution.acceleration``; with contacts also λ₀ (Coriolis, J̇_c v) and Γ_h.
-            force_desired: desired end-effector force F_d (m; N for linear rows, N·m for angular;
-                with contacts and ``hold=True`` the force beyond holding).
-            tau0: secondary actuated torque Γ₀ (k; N or N·m), e.g. a posture or damping torque;
-                only its force-null-space part acts. Default zero.
-            terms: the terms at this state if already computed (``compute_terms(...)``, with the
-                same ``contacts`` when the controller has them).
-
-        Returns:
-            A :class:`~wbc.control.solution.Solution`: always finite torques within the limits
-            (with contacts, the contact forces and cone margins filled in).
-
-        Raises:
-            InvalidInputError: an argument of the wrong shape or type, or a non-unit quaternion
-                (non-finite values do not raise: they give a fallback solution).
-        """
-        return self._impl.solve(q, v, force_desired, tau0, terms=terms)
-
-    def __getattr__(self, name: str):
-        if name == "_impl" or (name.startswith("__") and name.endswith("__")):
-            raise AttributeError(name)
-        return getattr(self._impl, name)
-
-    def __setattr__(self, name: str, value) -> None:
-        setattr(self._impl, name, value)
-
-    def __delattr__(self, name: str) -> None:
-        delattr(self._impl, name)
-
-    def __repr__(self) -> str:
-        impl = self._impl
-        extra = f", contacts={[c.frame for c in impl.contacts]}" if isinstance(impl, ContactQP) else ""
-        return f"QPController(task={impl.task!r}, solver={impl.solver!r}{extra})"
-
-
-class ContactQPController(QPController):
-    """A thin alias, contacts third: ``ContactQPController(robot, task, contacts, torque_limits=None,
-    **options)`` is ``QPController(robot, task, torque_limits, contacts=contacts, **options)``
-    (``contacts=None`` here: the contact problem with no contact, ``contacts=()``); ``solve`` also
-    takes the desired force as ``force=``."""
-
-    def __init__(self, robot: Robot, task: Task, contacts, torque_limits=None, **options):
-        super().__init__(robot, task, torque_limits, contacts=() if contacts is None else contacts, **options)
-
-    def solve(self, q, v, force_desired=None, tau0=None, *, terms=None, force=None) -> Solution:
-        """:meth:`QPController.solve` (``force=`` is accepted for ``force_desired``)."""
-        if force is not None:
-            if force_desired is not None:
-                raise InvalidInputError("give the desired force once (force_desired or force)")
-            force_desired = force
-        elif force_desired is None:
-            raise InvalidInputError("solve needs the desired force: solve(q, v, force_desired)")
-        return self._impl.solve(q, v, force_desired, tau0, terms=terms)
-
-
-class FreeQP(QPControllerBase):
+class FreeQP(QPController, kind="free"):
     """The QP of this module (no contacts), behind :class:`QPController` (``QPController(robot,
     task, ...)`` builds one and calls it); its arguments are :class:`QPController`'s that apply
     without contacts. The formulation, its equation mapping and the failure behaviour are in the
@@ -495,7 +346,7 @@ class FreeQP(QPControllerBase):
                 raise InvalidInputError("terms were computed for another robot or task")
             t = terms
         else:
-            t = compute_terms(self.robot, q, self.task)
+            t = compute_task_terms(self.robot, q, self.task)
         pb = ReducedProblem(t, self.secondary_weight, self.rcond)
         if bad is not None:
             f_safe = np.where(np.isfinite(force), force, 0.0)
@@ -562,6 +413,11 @@ class FreeQP(QPControllerBase):
         non-finite entries per argument (q first), None when every entry is finite."""
         robot = self.robot
         k, m = self._km
+        if terms is not None and type(terms) is not TaskTerms and not isinstance(terms, TaskTerms):
+            raise InvalidInputError(
+                f"terms must be the wbc.TaskTerms of this state (compute_terms without contacts), "
+                f"got {type(terms).__name__}"
+            )
         if terms is not None and q is terms.q:  # validated by compute_terms
             bad_q = []
         else:

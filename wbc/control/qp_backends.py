@@ -94,6 +94,9 @@ def qpsolvers_status(name: str, sol) -> tuple[str, str, int]:
         its = extras.get("iterations")
         if its is not None:
             iterations = int(np.ravel(its)[0])
+    elif name == "daqp":
+        # qpsolvers keeps no DAQP exit flag: the cause of a failed solve is not known here
+        raw = "found" if sol.found else "not found (qpsolvers passes on no DAQP exit flag: cause unknown)"
     else:
         raw = "found" if sol.found else "not found"
     if sol.found:

@@ -1,5 +1,6 @@
-"""What the two QP controllers share (:class:`~wbc.control.qp.QPController` and
-:class:`~wbc.control.contact_qp.ContactQPController`): their base class (torque limits in use,
+"""What the two problems of the QP controller share (:class:`~wbc.control.qp.FreeQP` and
+:class:`~wbc.control.contact_qp.ContactQP`, the two kinds of
+:class:`~wbc.control.qp_controller.QPController`): their base class (torque limits in use,
 pickling without the live backend problem), the checks of their constructors' arguments (robot
 and task, positive weights, ProxSuite settings), input vectors checked with the project's errors,
 the tolerance at which a torque counts as at its limit, the uniform scaling of a fallback into
@@ -15,7 +16,7 @@ import pinocchio as pin
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrs
 
-from wbc.control.qp_backends import import_proxsuite
+from wbc.control.qp_backends import import_proxsuite, import_qpsolvers
 from wbc.dynamics.terms import TaskTerms
 from wbc.exceptions import InvalidInputError
 from wbc.model.robot import Robot
@@ -44,7 +45,7 @@ problems (1e9 x the limits and more) ran into the caps for 0.1–0.3 s (``tools/
 
 
 class QPControllerBase:
-    """What the QP controllers (:class:`QPController`, ``wbc.control.contact_qp.ContactQPController``)
+    """What the QP controllers (``wbc.control.qp.FreeQP``, ``wbc.control.contact_qp.ContactQP``)
     share: the torque limits in use (``_limits``: None follows the robot) and their copies.
 
     Copies and pickles (``copy.deepcopy``, multiprocessing) leave out the persistent ProxSuite
@@ -65,6 +66,8 @@ class QPControllerBase:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_reimport_proxsuite"] = state.pop("_proxqp", None) is not None
+        state["_reimport_qpsolvers"] = state.get("_qpsolvers") is not None
+        state["_qpsolvers"] = None
         state["_qp"] = None
         if "_qp_dims" in state:
             state["_qp_dims"] = None
@@ -72,9 +75,12 @@ class QPControllerBase:
 
     def __setstate__(self, state: dict) -> None:
         reimport = state.pop("_reimport_proxsuite", False)
+        reimport_qpsolvers = state.pop("_reimport_qpsolvers", False)
         self.__dict__.update(state)
         if reimport:
             self._proxqp = import_proxsuite()
+        if reimport_qpsolvers:
+            self._qpsolvers = import_qpsolvers(self.solver)
 
 
 # ---------------------------------------------------------------------- constructor checks

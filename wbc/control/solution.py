@@ -61,8 +61,20 @@ STATUSES = (SOLVED, INFEASIBLE, MAX_ITER, INVALID_INPUT, SOLVER_ERROR)
 """Every value ``status`` can take."""
 
 
+_NO_INDICES = np.zeros(0, dtype=int)
+_NO_INDICES.flags.writeable = False
+_NO_FORCES = np.zeros(0)
+_NO_FORCES.flags.writeable = False
+
+
 def _no_limits() -> np.ndarray:
-    return np.zeros(0, dtype=int)
+    """No index (a shared, read-only empty array: results are built at every control step)."""
+    return _NO_INDICES
+
+
+def _no_forces() -> np.ndarray:
+    """No contact force (shared, read-only, empty)."""
+    return _NO_FORCES
 
 
 @dataclass(eq=False, repr=False, slots=True, kw_only=True)
@@ -216,7 +228,7 @@ class Solution(SolutionBase):
     raw: Any = None
     _acceleration: Any = None
     contacts: tuple = ()
-    contact_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_forces: np.ndarray = field(default_factory=_no_forces)
     cone_margin: float = float("inf")
     active_cones: np.ndarray = field(default_factory=_no_limits)
     holding_residual: float = 0.0

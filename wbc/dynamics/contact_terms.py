@@ -193,6 +193,16 @@ def build_contact_terms(
     """
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be a wbc.Robot, got {type(robot).__name__}")
+    if not isinstance(task, Task):
+        raise InvalidInputError(
+            f"with contacts the task is one wbc.Task, got {type(task).__name__} (the contact terms "
+            "are those of a single task; several force tasks under contacts: WholeBodyController)"
+        )
+    if terms is not None and not isinstance(terms, TaskTerms):
+        raise InvalidInputError(
+            f"terms must be the wbc.TaskTerms at the same state (compute_terms without contacts), "
+            f"got {type(terms).__name__}"
+        )
     cache = robot.state_cache
     ids = cache.contact_frames
     hit = ids is not None and (

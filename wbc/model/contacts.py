@@ -250,7 +250,12 @@ def as_contacts(contacts: Iterable[Contact] | None) -> tuple[Contact, ...]:
         return ()
     if isinstance(contacts, Contact):
         contacts = (contacts,)
-    out = tuple(contacts)
+    try:
+        out = tuple(contacts)
+    except TypeError:
+        raise InvalidInputError(
+            f"contacts must be a wbc.Contact or a sequence of them, got {type(contacts).__name__}"
+        ) from None
     for c in out:
         if not isinstance(c, Contact):
             raise InvalidInputError(f"contacts must be wbc.Contact objects, got {type(c).__name__}")
