@@ -21,7 +21,7 @@ from wbc.control.wholebody.constraints import (
     default_constraints,
 )
 from wbc.control.wholebody.problem import WholeBodyState
-from wbc.control.wholebody.solver import TaskResult, WholeBodyController, WholeBodySolution
+from wbc.control.wholebody.solver import TaskResult, WholeBodyController, WholeBodyProblem, WholeBodySolution
 from wbc.control.wholebody.tasks import (
     BaseOrientationTask,
     ComTask,
@@ -45,6 +45,7 @@ __all__ = [
     "TorqueLimits",
     "TorqueRateLimit",
     "WholeBodyController",
+    "WholeBodyProblem",
     "WholeBodySolution",
     "WholeBodyState",
     "WholeBodyTask",

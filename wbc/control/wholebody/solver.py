@@ -18,7 +18,11 @@ prioritisation; for force tasks in the metric Λ⁻¹, as the ``qp`` controller'
 
 After the user's levels comes the posture level (the acceleration energy of the deviation from Γ₀'s
 motion, Gauss's principle — the ``ideal`` mapping's null-space choice; with ``rate_weight`` also
-the torque change) and, with contacts, the least Γᵀ Φ Γ among what is left (internal forces).
+the torque change) and, with contacts, a last level: the least Γᵀ Φ Γ among what is left, the
+internal-force torques, which move nothing and so are free in the posture level. As a level of its
+own (not a small weight in the posture level) it makes the torques unique and well determined:
+a weight of 1e-4 left H with eigenvalues 1e-8 of its largest along those directions, and
+backends within their tolerances then disagreed by 100 N·m on the standing humanoid.
 
 Without binding constraints each level is a linear least-squares problem (minimum-norm solution);
 the controller tries that first and returns it when it satisfies every constraint
@@ -40,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wbc.control.optimality import qp_kkt
 from wbc.control.solution import INFEASIBLE, SOLVED
 from wbc.control.wholebody.constraints import (
     Constraint,
@@ -47,6 +52,7 @@ from wbc.control.wholebody.constraints import (
     TorqueLimits,
     default_constraints,
 )
+from wbc.control.wholebody.level_qp import LevelRows, level_rows, primal_active_set, refine_working_set
 from wbc.control.wholebody.problem import (
     Level,
     WholeBodyState,
@@ -63,9 +69,28 @@ from wbc.util.validation import as_positive, as_vector
 
 _BIG = 1e20
 
-TORQUE_NORM_WEIGHT = 1e-4
-"""With contacts, weight (relative, in Frobenius norm) of Γᵀ Φ Γ in the last level: the
-acceleration energy does not see the internal forces between contacts, this picks the smallest."""
+ACTIVE_SET = "active_set"
+"""``solver_status`` of a step whose constrained levels all settled from the previous step's binding
+rows (no backend call)."""
+
+WARM_ROUNDS = 8
+"""Active-set rounds (KKT solves) a level may take from the previous step's binding rows before its
+backend is called."""
+
+BACKEND_ROUNDS = 60
+"""Rounds of the primal active-set method a level may take from its backend's answer (made feasible)
+to the exact optimum."""
+
+_ROUNDING = 1e-12
+"""Singular values of a level's matrix in the null space of the levels above below this fraction of
+the level matrix's Frobenius norm are rounding (the null space is built from products of
+factorised matrices, exact only to ~1e-15 of their norms)."""
+
+
+def _norm2(a: np.ndarray) -> float:
+    """Largest singular value (spectral norm) of ``a``; 0 for an empty matrix."""
+    return float(np.linalg.norm(a, 2)) if a.size else 0.0
+
 
 PROXSUITE_SETTINGS = {
     "eps_abs": 1e-9,
@@ -129,6 +154,19 @@ class WholeBodySolution:
     solve_time: float = 0.0
     fallback: bool = False
     message: str = ""
+
+
+@dataclass
+class WholeBodyProblem:
+    """The problem of one step (:meth:`WholeBodyController.problem`): ``levels`` as (R, b, task
+    names), highest first — level i minimises ‖R Γ − b‖² among the minimisers of the levels above —
+    and the constraints ``lower ≤ constraint_matrix Γ ≤ upper`` (one label per row)."""
+
+    levels: list[tuple[np.ndarray, np.ndarray, list[str]]]
+    constraint_matrix: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    labels: list[str]
 
 
 def _as_levels(levels) -> list[list[WholeBodyTask]]:
@@ -214,6 +252,7 @@ class WholeBodyController:
         self.shortcut = bool(shortcut)
         self.settings = dict(settings)
         self._tau_prev: np.ndarray | None = None
+        self._work: dict[int, set[tuple[int, int]]] = {}  # per level: the binding rows of the last step
 
     @property
     def tasks(self) -> list[WholeBodyTask]:
@@ -221,8 +260,10 @@ class WholeBodyController:
         return [t for lv in self.levels for t in lv]
 
     def reset(self) -> None:
-        """Forget the previous torque (rate limit and rate cost start afresh)."""
+        """Forget the previous torque (rate limit and rate cost start afresh) and the previous
+        step's binding rows (the active-set warm start)."""
         self._tau_prev = None
+        self._work = {}
 
     # ------------------------------------------------------------------ the step
     @blas_single_threaded
@@ -238,6 +279,23 @@ class WholeBodyController:
             RankDeficientError: a force task whose Λ does not exist at this state.
         """
         start = time.perf_counter()
+        state, levels, cons, rows, tau0 = self._stated(q, v, tau0)
+        sol = self._solve_levels(state, levels, cons, tau0, rows)
+        if sol.status == SOLVED or sol.fallback:
+            self._tau_prev = sol.tau.copy()
+        sol.solve_time = time.perf_counter() - start
+        return sol
+
+    def problem(self, q, v, tau0=None) -> WholeBodyProblem:
+        """The lexicographic problem the next :meth:`solve` at (q, v) answers, for inspection and
+        independent checks: the levels (‖R Γ − b‖², highest first, then the posture level and, with
+        contacts, the internal-force level) and the constraint rows lower ≤ C Γ ≤ upper."""
+        _, levels, cons, _, _ = self._stated(q, v, tau0)
+        C, lo, hi, labels = _stack(cons, self.robot.num_actuated)
+        return WholeBodyProblem([(lv.matrix, lv.vector, list(lv.names)) for lv in levels], C, lo, hi, labels)
+
+    def _stated(self, q, v, tau0):
+        """(state, levels, constraint rows, task rows, Γ₀) of the step at (q, v)."""
         robot = self.robot
         k = robot.num_actuated
         tau0 = np.zeros(k) if tau0 is None else as_vector(tau0, k, "tau0")
@@ -254,22 +312,17 @@ class WholeBodyController:
                 )
             )
         r, b = posture_residual(state, tau0, self.compensate, self._tau_prev, self.rate_weight)
-        if self.contacts:  # internal forces move nothing: the least Γᵀ Φ Γ among them
-            rn, bn = torque_norm_residual(state)
-            w = TORQUE_NORM_WEIGHT * np.sqrt(np.sum(r * r) / max(np.sum(rn * rn), 1e-300))
-            r, b = np.vstack([r, w * rn]), np.concatenate([b, w * bn])
         levels.append(Level(r, b, ["acceleration_energy"]))
+        if self.contacts:  # internal forces move nothing: the least Γᵀ Φ Γ among them, a level below
+            rn, bn = torque_norm_residual(state)
+            levels.append(Level(rn, bn, ["internal_forces"]))
         cons = [c.rows(state, self._tau_prev) for c in self.constraints]
-        sol = self._solve_levels(state, levels, cons, tau0, rows)
-        if sol.status == SOLVED or sol.fallback:
-            self._tau_prev = sol.tau.copy()
-        sol.solve_time = time.perf_counter() - start
-        return sol
+        return state, levels, cons, rows, tau0
 
     def _solve_levels(self, state, levels, cons, tau0, rows) -> WholeBodySolution:
         k = self.robot.num_actuated
         C, lo, hi, labels = _stack(cons, k)
-        if self.shortcut:
+        if self.shortcut and not any(self._work.values()):  # (rows bound at the last step: skip)
             tau = self._ideal_candidate(state, tau0)
             if tau is not None and _feasible(C, lo, hi, tau):
                 return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, "ideal", 0)
@@ -277,7 +330,7 @@ class WholeBodyController:
             if _feasible(C, lo, hi, tau):
                 return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, "unconstrained", 0)
         try:
-            tau, (status, iters) = self._lexicographic(levels, k, (C, lo, hi))
+            tau, (status, iters) = self._lexicographic(levels, k, (C, lo, hi), warm=True)
             return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, status, iters)
         except _LevelFailed as exc:
             if exc.level > 0:  # the levels above were solved: keep their optimum
@@ -349,8 +402,11 @@ class WholeBodyController:
         except RankDeficientError:
             return None
 
-    def _lexicographic(self, levels: list[Level], k: int, cons) -> tuple[np.ndarray, tuple[str, int]]:
-        """Solve the levels in order in the null spaces of those above (module docstring)."""
+    def _lexicographic(
+        self, levels: list[Level], k: int, cons, warm: bool = False
+    ) -> tuple[np.ndarray, tuple[str, int]]:
+        """Solve the levels in order in the null spaces of those above (module docstring);
+        ``warm``: start each level's active-set method from its working set of the previous step."""
         x = np.zeros(k)
         Z = np.eye(k)
         status, iters = "unconstrained", 0
@@ -358,12 +414,21 @@ class WholeBodyController:
             if Z.shape[1] == 0:
                 break
             RZ = lv.matrix @ Z
+            # rank decisions relative to the level's own matrix: a level that the null space of
+            # those above leaves with rounding only (the acceleration energy on the internal-force
+            # torques) can change nothing there, and a threshold relative to that rounding would
+            # call it full rank and take the null space from the levels below
+            noise = _ROUNDING * float(np.sqrt(np.sum(lv.matrix * lv.matrix)))
+            if not np.abs(RZ).max(initial=0.0) > noise:
+                continue
             rhs = lv.vector - lv.matrix @ x
             strong = None
             if cons is None:
-                u = np.linalg.lstsq(RZ, rhs, rcond=self.rank_tol)[0]
+                u = np.linalg.lstsq(RZ, rhs, rcond=max(self.rank_tol, noise / max(_norm2(RZ), 1e-300)))[0]
             else:
-                u, status, it, message, strong = self._qp(RZ, rhs, Z, x, *cons, first=i == 0)
+                u, status, it, message, strong = self._qp(
+                    RZ, rhs, Z, x, *cons, first=i == 0, level=i if warm else None
+                )
                 iters += it
                 if u is None:
                     raise _LevelFailed(i, x, status, iters, message)
@@ -373,17 +438,21 @@ class WholeBodyController:
             # active (a dual solution of a convex QP is complementary to every primal optimum)
             fixed = RZ if strong is None or not strong.any() else np.vstack([RZ, cons[0][strong] @ Z])
             s_u, s, vt = np.linalg.svd(fixed, full_matrices=True)
-            rank = int((s > self.rank_tol * s.max()).sum()) if s.size and s.max() > 0 else 0
+            top = float(s.max()) if s.size else 0.0
+            rank = int((s > max(self.rank_tol * top, noise)).sum()) if top > 0 else 0
             Z = Z @ vt[rank:].T
         return x, (status, iters)
 
-    def _qp(self, RZ, rhs, Z, x, C, lo, hi, first: bool = False):
-        """min ‖RZ u − rhs‖² s.t. lo ≤ C (x + Z u) ≤ hi: (u or None, status, iterations, message)."""
+    def _qp(self, RZ, rhs, Z, x, C, lo, hi, first: bool = False, level: int | None = None):
+        """min ‖RZ u − rhs‖² s.t. lo ≤ C (x + Z u) ≤ hi: (u or None, status, iterations, message,
+        the rows of C with a positive multiplier). ``level``: the index under which the binding rows
+        are kept from one step to the next (the active-set warm start; None: not kept)."""
         n = Z.shape[1]
         H = RZ.T @ RZ
         g = -RZ.T @ rhs
         scale = max(float(np.trace(H)) / n, 1e-300)
         H, g = H / scale, g / scale
+        M, r = RZ / np.sqrt(scale), rhs / np.sqrt(scale)  # H = Mᵀ M, g = −Mᵀ r: the least-squares form
         CZ = C @ Z
         cx = C @ x
         keep = np.linalg.norm(CZ, axis=1) > 1e-12 * np.maximum(np.linalg.norm(C, axis=1), 1e-300)
@@ -394,6 +463,12 @@ class WholeBodyController:
             # rounding by which x may sit outside it, so that a backend never sees an empty set
             l, u = np.minimum(l, 0.0), np.maximum(u, 0.0)
         CZ = CZ[keep]
+        rows = level_rows(CZ, l, u, np.flatnonzero(keep), _BIG)
+        warm = self._work.get(level) if level is not None and self.shortcut else None
+        if warm is not None:  # the previous step's binding rows, refined: exact when it settles
+            got = refine_working_set(M, r, rows, rows.indices(warm), WARM_ROUNDS)
+            if got is not None:
+                return self._settled(got, rows, C.shape[0], level, ACTIVE_SET, 0)
         if self.solver == "proxsuite":
             out = _proxsuite(H, g, CZ, l, u, self.settings)
             if out[0] is None and "INFEASIBLE" in out[1] and not first and _has_daqp():
@@ -404,6 +479,19 @@ class WholeBodyController:
                     out = (retry[0], f"{out[1]}→daqp", out[2], "", retry[4])
         else:
             out = _qpsolvers(H, g, CZ, l, u, self.solver, self.settings)
+            if out[0] is not None and not _level_optimal(H, g, CZ, l, u, out[0]):
+                # an active-set backend on a level whose Hessian is singular (a task with fewer
+                # rows than the null space it acts in) can stop short of the optimum: the level
+                # is solved again by ProxSuite, which handles semidefinite Hessians
+                retry = _proxsuite(H, g, CZ, l, u, {})
+                if retry[0] is not None:
+                    out = (retry[0], f"{out[1]}→proxsuite", out[2] + retry[2], "", retry[4])
+        if out[0] is not None:  # from the backend's answer to the exact optimum
+            got = primal_active_set(M, r, rows, _feasible_toward_zero(rows, out[0], first), BACKEND_ROUNDS)
+            if got is not None:
+                return self._settled(got, rows, C.shape[0], level, out[1], out[2])
+        if level is not None:
+            self._work.pop(level, None)
         strong = np.zeros(C.shape[0], dtype=bool)
         if out[0] is not None and out[4] is not None:
             strong[np.flatnonzero(keep)] = out[4] > 1e-6
@@ -412,6 +500,15 @@ class WholeBodyController:
             for tol in (1e-7, 1e-5, 1e-3):
                 x = _polish(H, g, CZ, l, u, x, tol)
         return x, out[1], out[2], out[3], strong
+
+    def _settled(self, got, rows: LevelRows, n_rows: int, level: int | None, status: str, iters: int):
+        """_qp's answer from a settled active-set refinement (u, multipliers, working set, rounds)."""
+        u, mult, work, rounds = got
+        if level is not None:
+            self._work[level] = rows.keys(work)
+        strong = np.zeros(n_rows, dtype=bool)
+        strong[rows.source[mult > 0]] = True  # (refine_working_set zeroes the insignificant ones)
+        return u, status, iters + rounds, "", strong
 
     def _result(self, state, levels, rows, tau, C, lo, hi, labels, status, solver_status, iters, message=""):
         tau = np.asarray(tau, dtype=float)
@@ -537,6 +634,29 @@ def _polish(H, g, CZ, l, u, x, tol: float = 1e-7):
         return 0.5 * z @ H @ z + g @ z
 
     return xp if f(xp) <= f(x) + 1e-15 * (1.0 + abs(f(x))) else x
+
+
+def _feasible_toward_zero(rows: LevelRows, u: np.ndarray, first: bool) -> np.ndarray:
+    """The backend's answer made exactly feasible: t u with the largest t ≤ 1 inside every row (u = 0,
+    the optimum of the levels above, is feasible below the first level); the first level's answer
+    as it is."""
+    if first or not rows.b.size:
+        return u
+    au = rows.A @ u
+    over = au > rows.b
+    if not over.any():
+        return u
+    t = float(np.min(np.maximum(rows.b[over], 0.0) / au[over]))
+    return max(0.0, min(1.0, t)) * u
+
+
+def _level_optimal(H, g, CZ, l, u, x, tol: float = 1e-10) -> bool:
+    """The KKT conditions of a level QP at x (:func:`wbc.control.optimality.qp_kkt`), to ``tol``."""
+    fin_u, fin_l = u < _BIG, l > -_BIG
+    G = np.vstack([CZ[fin_u], -CZ[fin_l]])
+    h = np.concatenate([u[fin_u], -l[fin_l]])
+    n = x.size
+    return qp_kkt(H, g, G, h, np.full(n, -np.inf), np.full(n, np.inf), x, tol).optimal
 
 
 def _within(CZ, l, u, x, tol: float) -> bool:
