@@ -1625,3 +1625,193 @@ def contact_core(FusedCore fc not None, jacobian, jc, h, drift, dict cache not N
     cache["_cfused"] = cc
     cc.ready = True
     return 0
+
+
+# ------------------------------------------------------------------------------ box-constrained QP
+
+cdef int _box_eqp(const double* H, const double* g, const double* lb, const double* ub,
+                  const signed char* side, int n, double* z, double* work, int* free_idx) noexcept:
+    """z ← argmin ½ zᵀ H z + gᵀ z with the held coordinates (side ±1) at their bound and the free
+    ones (side 0) unconstrained: one Cholesky solve of H_FF. ``work`` holds 2 n² + n doubles.
+    Returns 0, or 1 when H_FF is not numerically positive definite."""
+    cdef int i, j, r, c, nf = 0
+    cdef double s
+    cdef double* hff = work
+    cdef double* lf = work + n * n
+    cdef double* rhs = work + 2 * n * n
+    for i in range(n):
+        if side[i] > 0:
+            z[i] = ub[i]
+        elif side[i] < 0:
+            z[i] = lb[i]
+        else:
+            free_idx[nf] = i
+            nf += 1
+    if nf == 0:
+        return 0
+    for r in range(nf):
+        i = free_idx[r]
+        s = -g[i]
+        for j in range(n):
+            if side[j] != 0:
+                s -= H[i + j * n] * z[j]
+        rhs[r] = s
+        for c in range(r, nf):
+            hff[c + r * nf] = H[free_idx[c] + i * n]
+    if _dense_cholesky(hff, nf, lf, nf) != 0:
+        return 1
+    _cho_solve(lf, nf, rhs)
+    for r in range(nf):
+        z[free_idx[r]] = rhs[r]
+    return 0
+
+
+cdef inline double _box_mu(const double* H, const double* g, const double* z, int n, int i) noexcept:
+    """−(H z + g)_i: the multiplier of coordinate i held at a bound (≥ 0 at ub, ≤ 0 at lb)."""
+    cdef int j
+    cdef double s = g[i]
+    for j in range(n):
+        s += H[i + j * n] * z[j]
+    return -s
+
+
+def box_qp(H, g, lb, ub, side, int pdas_rounds, int max_steps):
+    """min ½ zᵀ H z + gᵀ z subject to lb ≤ z ≤ ub, for a symmetric positive definite H (n × n,
+    contiguous; infinite bounds allowed), by an active-set method from the working set ``side``
+    (int8, +1 held at ub, −1 at lb, 0 free; updated in place to the final working set).
+
+    Up to ``pdas_rounds`` primal–dual rounds (solve on the working set, hold every free
+    coordinate beyond a bound, release every held one of wrong-sign multiplier); if they have not
+    settled, a primal active-set phase from their last point clipped into the box (move towards
+    the working set's minimiser up to the first bound met, which is then held; at the minimiser
+    release the held coordinate of the worst multiplier), which cannot cycle barring exact ties,
+    up to ``max_steps`` solves. Each solve is one Cholesky factorisation of H_FF (plain C, no BLAS:
+    n is a robot's actuator count).
+
+    Returns:
+        (z, solves, converged): the last point (n), the number of linear solves, and whether the
+        KKT conditions hold at it to rounding (the caller verifies the answer it derives).
+    """
+    if type(H) is not np.ndarray or not _native_double(<cnp.ndarray> H) \
+            or cnp.PyArray_NDIM(<cnp.ndarray> H) != 2:
+        raise ValueError("H must be a float64 matrix (native byte order, aligned)")
+    cdef int n = <int> cnp.PyArray_DIM(<cnp.ndarray> H, 0)
+    if cnp.PyArray_DIM(<cnp.ndarray> H, 1) != n or not (
+            cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> H) or cnp.PyArray_IS_F_CONTIGUOUS(<cnp.ndarray> H)):
+        raise ValueError("H must be a square contiguous matrix")
+    for vec, what in ((g, "g"), (lb, "lb"), (ub, "ub")):
+        _check_vector(vec, n, what)
+        if not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> vec):
+            raise ValueError(f"{what} must be contiguous")
+    if type(side) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> side) != cnp.NPY_INT8 \
+            or cnp.PyArray_NDIM(<cnp.ndarray> side) != 1 or cnp.PyArray_DIM(<cnp.ndarray> side, 0) != n \
+            or not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> side) \
+            or not cnp.PyArray_ISWRITEABLE(<cnp.ndarray> side):
+        raise ValueError(f"side must be a writeable contiguous int8 vector of size {n}")
+    # H symmetric: its C and Fortran layouts read alike
+    cdef const double* h = _data(<cnp.ndarray> H)
+    cdef const double* gv = _data(<cnp.ndarray> g)
+    cdef const double* lo = _data(<cnp.ndarray> lb)
+    cdef const double* up = _data(<cnp.ndarray> ub)
+    cdef signed char* sd = <signed char*> cnp.PyArray_DATA(<cnp.ndarray> side)
+    out = _vector(n)
+    cdef double* x = _data(out)
+    cdef double* buf = <double*> PyMem_Malloc((2 * n * n + 3 * n + 1) * sizeof(double))
+    cdef int* idx = <int*> PyMem_Malloc((n + 1) * sizeof(int))
+    if buf == NULL or idx == NULL:
+        PyMem_Free(buf)
+        PyMem_Free(idx)
+        raise MemoryError()
+    cdef double* work = buf
+    cdef double* xt = buf + 2 * n * n + n
+    cdef int i, j, it = 0, worst, changed
+    cdef double scale = 1.0, gmax = 1.0, ptol, dtol, mu, v, wv, alpha, d
+    cdef bint converged = False
+    try:
+        for i in range(n):
+            if isfinite(lo[i]) and fabs(lo[i]) > scale:
+                scale = fabs(lo[i])
+            if isfinite(up[i]) and fabs(up[i]) > scale:
+                scale = fabs(up[i])
+            if fabs(gv[i]) > gmax:
+                gmax = fabs(gv[i])
+            if (sd[i] > 0 and not isfinite(up[i])) or (sd[i] < 0 and not isfinite(lo[i])):
+                sd[i] = 0  # a coordinate cannot be held at an infinite bound
+        ptol = 1e-12 * scale
+        dtol = 1e-13 * gmax
+        # primal–dual rounds
+        for _ in range(pdas_rounds):
+            it += 1
+            if _box_eqp(h, gv, lo, up, sd, n, x, work, idx) != 0:
+                return out, it, False
+            changed = 0
+            for i in range(n):
+                if sd[i] == 0:
+                    if x[i] > up[i] + ptol:
+                        sd[i] = 2
+                        changed = 1
+                    elif x[i] < lo[i] - ptol:
+                        sd[i] = -2
+                        changed = 1
+                else:
+                    mu = _box_mu(h, gv, x, n, i)
+                    if (sd[i] > 0 and mu < -dtol) or (sd[i] < 0 and mu > dtol):
+                        sd[i] = 3
+                        changed = 1
+            for i in range(n):  # apply the round's changes at once
+                if sd[i] == 2:
+                    sd[i] = 1
+                elif sd[i] == -2:
+                    sd[i] = -1
+                elif sd[i] == 3:
+                    sd[i] = 0
+            if not changed:
+                converged = True
+                return out, it, True
+        # primal phase from the last point clipped into the box
+        for i in range(n):
+            if x[i] >= up[i]:
+                x[i], sd[i] = up[i], 1
+            elif x[i] <= lo[i]:
+                x[i], sd[i] = lo[i], -1
+            else:
+                sd[i] = 0
+        for _ in range(max_steps):
+            it += 1
+            if _box_eqp(h, gv, lo, up, sd, n, xt, work, idx) != 0:
+                return out, it, False
+            alpha = 1.0
+            j = -1
+            for i in range(n):
+                if sd[i] == 0:
+                    d = xt[i] - x[i]
+                    if d > 0.0 and up[i] - x[i] < alpha * d:
+                        alpha, j = (up[i] - x[i]) / d, i
+                    elif d < 0.0 and lo[i] - x[i] > alpha * d:
+                        alpha, j = (lo[i] - x[i]) / d, i
+            if j >= 0:  # blocked: move to the bound and hold it
+                if alpha < 0.0:
+                    alpha = 0.0
+                for i in range(n):
+                    if sd[i] == 0:
+                        x[i] += alpha * (xt[i] - x[i])
+                if xt[j] > x[j]:
+                    x[j], sd[j] = up[j], 1
+                else:
+                    x[j], sd[j] = lo[j], -1
+                continue
+            memcpy(x, xt, n * sizeof(double))
+            worst, wv = -1, dtol
+            for i in range(n):
+                if sd[i] != 0:
+                    mu = _box_mu(h, gv, x, n, i)
+                    v = -mu if sd[i] > 0 else mu
+                    if v > wv:
+                        worst, wv = i, v
+            if worst < 0:
+                return out, it, True
+            sd[worst] = 0
+        return out, it, False
+    finally:
+        PyMem_Free(buf)
+        PyMem_Free(idx)

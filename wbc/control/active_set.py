@@ -16,7 +16,7 @@ from scipy.linalg.lapack import dgeqrf, dgesdd, dorgqr, dposv, dpotrf, dpotrs
 
 from wbc._native import _fused
 from wbc.control.qp_common import ABSURD_RATIO, limit_thresholds
-from wbc.control.qp_problem import tri_solve
+from wbc.control.qp_problem import scaled_qp, tri_solve
 from wbc.util.linalg import trtrs as dtrtrs  # BLAS-backed: one thread for small solves
 
 # ---------------------------------------------------------------------- warm-started active set
@@ -32,6 +32,10 @@ _GRAM_RCOND = 1e-2
 
 PDAS_ROUNDS = 3
 """Primal–dual rounds before the (monotone) primal active-set phase takes over."""
+
+BOX_QP_ROUNDS = 8
+"""Primal–dual rounds of the compiled ε-QP solve (:func:`eps_qp_working_set`) before its primal
+phase takes over."""
 
 
 class TorqueLimits:
@@ -168,12 +172,13 @@ class ActiveSet:
         self._P = self._phi = None
 
     # ---------------------------------------------------------------- the method
-    def run(self, side, max_steps: int):
+    def run(self, side, max_steps: int, rounds: int = PDAS_ROUNDS):
         """(Γ, side, rounds) at the verified optimum from the working set ``side``, or None when
-        the primal phase has not converged in ``max_steps`` steps."""
+        the primal phase has not converged in ``max_steps`` steps (``max_steps=0``: None when the
+        first ``rounds`` primal–dual rounds have not settled)."""
         lb, ub, lbt, ubt = self.lb, self.ub, self.lbt, self.ubt
-        rounds = 0
-        for _ in range(PDAS_ROUNDS):
+        pdas, rounds = rounds, 0
+        for _ in range(pdas):
             rounds += 1
             out = self.solve(side)
             if out is None:
@@ -187,6 +192,8 @@ class ActiveSet:
             side[down] = -1
             if wrong is not None:
                 side[a[wrong]] = 0
+        if max_steps <= 0:
+            return None
         # primal phase, from the last working set's optimum clipped into the limits (feasible)
         side[:] = 0
         side[x >= ub] = 1
@@ -334,3 +341,28 @@ class ActiveSet:
         if wrong.any():
             return x, a, wrong, np.where(wrong, g2, -np.inf)
         return x, a, None, g2
+
+
+# ---------------------------------------------------------------------- a working set from the ε-QP
+def eps_qp_working_set(pb, force, tau0, ideal, lim: TorqueLimits, side) -> tuple[np.ndarray, int] | None:
+    """(working set, linear solves) of the optimum of the ε-QP, or None (no compiled core, or
+    the solve did not converge).
+
+    The ε-QP (½ Γᵀ H Γ + gᵀ Γ, H = Pᵀ P + ε H₂, Jacobi-scaled as the backend sees it:
+    :func:`~wbc.control.qp_problem.scaled_qp`) has the lexicographic problem's working set for a
+    small ε (barring multipliers within O(ε) of zero). It is solved by the compiled box-QP
+    active-set method (:func:`wbc._fused.box_qp`, from the working set ``side``), a few µs where
+    the working-set rounds of :class:`ActiveSet` cost tens of µs each in Python; the caller
+    gives the working set to :meth:`ActiveSet.run`, which finds the exact optimum from it and
+    verifies it. The torque limits must be those of ``lim``.
+    """
+    if _fused is None:
+        return None
+    sqp = scaled_qp(pb, force, tau0, ideal, lim.lower, lim.upper, False)
+    start = np.array(side, dtype=np.int8)
+    _, solves, converged = _fused.box_qp(
+        sqp.H, sqp.g, sqp.lb, sqp.ub, start, BOX_QP_ROUNDS, 3 * start.size + 10
+    )
+    if not converged:
+        return None
+    return start, solves

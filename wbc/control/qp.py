@@ -127,7 +127,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
-from wbc.control.active_set import ActiveSet, TorqueLimits
+from wbc.control.active_set import ActiveSet, TorqueLimits, eps_qp_working_set
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
 from wbc.control.polish import polish_lexicographic, polish_weighted
@@ -188,6 +188,20 @@ _MSG_TINY = (
     "backend not called)"
 )
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
+
+
+WARM_NEAR = 0.2
+"""The previous step's active set is tried first when the ideal torques moved by at most this
+fraction of their largest magnitude since that step (a control loop's next state); otherwise the
+state is a new one, for which it is no guess, and the ε-QP's working set is used instead."""
+
+
+def _near(ideal: np.ndarray, previous: np.ndarray | None) -> bool:
+    """True when ``previous`` (the ideal torques of the step whose active set is kept) is unknown
+    or within :data:`WARM_NEAR` of ``ideal`` (max norm, relative to the largest of ``ideal``)."""
+    if previous is None or previous.shape != ideal.shape:
+        return True
+    return float(abs(ideal - previous).max()) <= WARM_NEAR * float(abs(ideal).max())
 
 
 class QPController(QPControllerBase):
@@ -533,6 +547,7 @@ class QPController(QPControllerBase):
             ta = tau.take(active)
             side[active] = np.where(upper.take(active) - ta <= ta - lower.take(active), 1, -1)
             self._side = side if active.size else None
+            self._side_ideal = ideal
         else:
             tau = scale_into(ideal, lower, upper)
             fallback = True
@@ -649,15 +664,33 @@ class QPController(QPControllerBase):
             if not lim.finite:  # a torque cannot be held at an infinite limit
                 side[(side > 0) & (lim.upper == np.inf)] = 0
                 side[(side < 0) & (lim.lower == -np.inf)] = 0
+        solves = 0
         try:
             solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
-            out = solver.run(side, 3 * side.size + 10)
+            if self.exact_force or not pb.t.robot.uses_compiled_core:
+                out = solver.run(side, 3 * side.size + 10)
+            else:
+                out = None
+                if self._side is not None and _near(ideal, getattr(self, "_side_ideal", None)):
+                    # the previous step's active set, of a nearby state: one round (it is the
+                    # optimum in most closed-loop steps)
+                    out = solver.run(side.copy(), 0, rounds=1)
+                    solves = 0 if out is not None else 1
+                if out is None:  # the working set of the ε-QP, compiled, then exact from it
+                    found = eps_qp_working_set(pb, force, tau0, ideal, lim, side)
+                    if found is not None:
+                        solves += found[1]
+                        out = solver.run(found[0], 3 * side.size + 10)
+                    else:  # (not converged) the method from the first working set alone
+                        out = solver.run(side, 3 * side.size + 10)
         except (LinAlgError, ValueError):
             out = None
         if out is None:
             return None
         tau, side, rounds = out
+        rounds += solves
         self._side = side
+        self._side_ideal = ideal
         return tau, rounds
 
     def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual):
