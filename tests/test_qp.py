@@ -794,6 +794,7 @@ def test_active_set_from_a_bad_working_set_reaches_the_optimum():
 
 def test_backend_is_the_fallback_of_the_active_set_method(monkeypatch):
     from wbc.control import active_set
+    from wbc.control import qp as qp_module
 
     robot, task = shipped("space_arm", False)
     rng = np.random.default_rng(37)
@@ -809,6 +810,8 @@ def test_backend_is_the_fallback_of_the_active_set_method(monkeypatch):
         return None if len(calls) == 1 else real(self, side, max_steps)
 
     monkeypatch.setattr(active_set.ActiveSet, "run", fail_first)
+    # (and the compiled first solve of a new state finds nothing: the method runs, and fails)
+    monkeypatch.setattr(qp_module, "first_solve", lambda *args: (None, None, 0))
     sol = QPController(robot, task).solve(q, v, force)
     assert sol.success and sol.polished and sol.solver_status == "PROXQP_SOLVED"
     assert len(calls) == 2  # the backend's answer is polished by the same method

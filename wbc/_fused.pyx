@@ -36,7 +36,7 @@ import numpy as np
 
 cimport numpy as cnp
 from cpython.mem cimport PyMem_Free, PyMem_Malloc
-from libc.math cimport fabs, isfinite, sqrt
+from libc.math cimport INFINITY, fabs, isfinite, sqrt
 from libc.string cimport memcpy
 
 cnp.import_array()
@@ -1675,6 +1675,130 @@ cdef inline double _box_mu(const double* H, const double* g, const double* z, in
     return -s
 
 
+cdef int _box_solve(const double* h, const double* gv, const double* lo, const double* up,
+                    signed char* sd, int n, int pdas_rounds, int max_steps, double* x,
+                    double* work, int* idx, int* solves) noexcept:
+    """The active-set method of :func:`box_qp` (column-major H; ``work``: 2 n² + 2 n doubles,
+    ``idx``: n ints). Returns 0 at a KKT point x (to rounding), 1 when not converged, 2 when a
+    working-set matrix H_FF is not numerically positive definite."""
+    cdef double* xt = work + 2 * n * n + n
+    cdef int i, j, it = 0, worst, changed
+    cdef double scale = 1.0, gmax = 1.0, ptol, dtol, mu, v, wv, alpha, d
+    for i in range(n):
+        if isfinite(lo[i]) and fabs(lo[i]) > scale:
+            scale = fabs(lo[i])
+        if isfinite(up[i]) and fabs(up[i]) > scale:
+            scale = fabs(up[i])
+        if fabs(gv[i]) > gmax:
+            gmax = fabs(gv[i])
+        if (sd[i] > 0 and not isfinite(up[i])) or (sd[i] < 0 and not isfinite(lo[i])):
+            sd[i] = 0  # a coordinate cannot be held at an infinite bound
+    ptol = 1e-12 * scale
+    dtol = 1e-13 * gmax
+    # primal–dual rounds
+    for _ in range(pdas_rounds):
+        it += 1
+        if _box_eqp(h, gv, lo, up, sd, n, x, work, idx) != 0:
+            solves[0] = it
+            return 2
+        changed = 0
+        for i in range(n):
+            if sd[i] == 0:
+                if x[i] > up[i] + ptol:
+                    sd[i] = 2
+                    changed = 1
+                elif x[i] < lo[i] - ptol:
+                    sd[i] = -2
+                    changed = 1
+            else:
+                mu = _box_mu(h, gv, x, n, i)
+                if (sd[i] > 0 and mu < -dtol) or (sd[i] < 0 and mu > dtol):
+                    sd[i] = 3
+                    changed = 1
+        for i in range(n):  # the round's changes at once
+            if sd[i] == 2:
+                sd[i] = 1
+            elif sd[i] == -2:
+                sd[i] = -1
+            elif sd[i] == 3:
+                sd[i] = 0
+        if not changed:
+            solves[0] = it
+            return 0
+    # primal phase from the last point clipped into the box
+    for i in range(n):
+        if x[i] >= up[i]:
+            x[i], sd[i] = up[i], 1
+        elif x[i] <= lo[i]:
+            x[i], sd[i] = lo[i], -1
+        else:
+            sd[i] = 0
+    for _ in range(max_steps):
+        it += 1
+        if _box_eqp(h, gv, lo, up, sd, n, xt, work, idx) != 0:
+            solves[0] = it
+            return 2
+        alpha = 1.0
+        j = -1
+        for i in range(n):
+            if sd[i] == 0:
+                d = xt[i] - x[i]
+                if d > 0.0 and up[i] - x[i] < alpha * d:
+                    alpha, j = (up[i] - x[i]) / d, i
+                elif d < 0.0 and lo[i] - x[i] > alpha * d:
+                    alpha, j = (lo[i] - x[i]) / d, i
+        if j >= 0:  # blocked: move to the bound and hold it
+            if alpha < 0.0:
+                alpha = 0.0
+            for i in range(n):
+                if sd[i] == 0:
+                    x[i] += alpha * (xt[i] - x[i])
+            if xt[j] > x[j]:
+                x[j], sd[j] = up[j], 1
+            else:
+                x[j], sd[j] = lo[j], -1
+            continue
+        memcpy(x, xt, n * sizeof(double))
+        worst, wv = -1, dtol
+        for i in range(n):
+            if sd[i] != 0:
+                mu = _box_mu(h, gv, x, n, i)
+                v = -mu if sd[i] > 0 else mu
+                if v > wv:
+                    worst, wv = i, v
+        if worst < 0:
+            solves[0] = it
+            return 0
+        sd[worst] = 0
+    solves[0] = it
+    return 1
+
+
+cdef inline int _check_side(object side, Py_ssize_t n) except -1:
+    if type(side) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> side) != cnp.NPY_INT8 \
+            or cnp.PyArray_NDIM(<cnp.ndarray> side) != 1 or cnp.PyArray_DIM(<cnp.ndarray> side, 0) != n \
+            or not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> side) \
+            or not cnp.PyArray_ISWRITEABLE(<cnp.ndarray> side):
+        raise ValueError(f"side must be a writeable contiguous int8 vector of size {n}")
+    return 0
+
+
+cdef inline int _check_fmatrix(object a, Py_ssize_t rows, Py_ssize_t cols, str what) except -1:
+    if type(a) is not np.ndarray or not _native_double(<cnp.ndarray> a) \
+            or cnp.PyArray_NDIM(<cnp.ndarray> a) != 2 or cnp.PyArray_DIM(<cnp.ndarray> a, 0) != rows \
+            or cnp.PyArray_DIM(<cnp.ndarray> a, 1) != cols \
+            or not cnp.PyArray_IS_F_CONTIGUOUS(<cnp.ndarray> a):
+        raise ValueError(f"{what} must be a Fortran-ordered float64 {rows} x {cols} matrix")
+    return 0
+
+
+cdef inline int _check_cvector(object x, Py_ssize_t n, str what) except -1:
+    _check_vector(x, n, what)
+    if not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> x):
+        raise ValueError(f"{what} must be contiguous")
+    return 0
+
+
 def box_qp(H, g, lb, ub, side, int pdas_rounds, int max_steps):
     """min ½ zᵀ H z + gᵀ z subject to lb ≤ z ≤ ub, for a symmetric positive definite H (n × n,
     contiguous; infinite bounds allowed), by an active-set method from the working set ``side``
@@ -1699,119 +1823,308 @@ def box_qp(H, g, lb, ub, side, int pdas_rounds, int max_steps):
     if cnp.PyArray_DIM(<cnp.ndarray> H, 1) != n or not (
             cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> H) or cnp.PyArray_IS_F_CONTIGUOUS(<cnp.ndarray> H)):
         raise ValueError("H must be a square contiguous matrix")
-    for vec, what in ((g, "g"), (lb, "lb"), (ub, "ub")):
-        _check_vector(vec, n, what)
-        if not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> vec):
-            raise ValueError(f"{what} must be contiguous")
-    if type(side) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> side) != cnp.NPY_INT8 \
-            or cnp.PyArray_NDIM(<cnp.ndarray> side) != 1 or cnp.PyArray_DIM(<cnp.ndarray> side, 0) != n \
-            or not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> side) \
-            or not cnp.PyArray_ISWRITEABLE(<cnp.ndarray> side):
-        raise ValueError(f"side must be a writeable contiguous int8 vector of size {n}")
-    # H symmetric: its C and Fortran layouts read alike
-    cdef const double* h = _data(<cnp.ndarray> H)
-    cdef const double* gv = _data(<cnp.ndarray> g)
-    cdef const double* lo = _data(<cnp.ndarray> lb)
-    cdef const double* up = _data(<cnp.ndarray> ub)
-    cdef signed char* sd = <signed char*> cnp.PyArray_DATA(<cnp.ndarray> side)
+    _check_cvector(g, n, "g")
+    _check_cvector(lb, n, "lb")
+    _check_cvector(ub, n, "ub")
+    _check_side(side, n)
     out = _vector(n)
-    cdef double* x = _data(out)
-    cdef double* buf = <double*> PyMem_Malloc((2 * n * n + 3 * n + 1) * sizeof(double))
+    cdef double* buf = <double*> PyMem_Malloc((2 * n * n + 2 * n + 1) * sizeof(double))
     cdef int* idx = <int*> PyMem_Malloc((n + 1) * sizeof(int))
+    cdef int solves = 0, status
     if buf == NULL or idx == NULL:
         PyMem_Free(buf)
         PyMem_Free(idx)
         raise MemoryError()
-    cdef double* work = buf
-    cdef double* xt = buf + 2 * n * n + n
-    cdef int i, j, it = 0, worst, changed
-    cdef double scale = 1.0, gmax = 1.0, ptol, dtol, mu, v, wv, alpha, d
-    cdef bint converged = False
     try:
-        for i in range(n):
-            if isfinite(lo[i]) and fabs(lo[i]) > scale:
-                scale = fabs(lo[i])
-            if isfinite(up[i]) and fabs(up[i]) > scale:
-                scale = fabs(up[i])
-            if fabs(gv[i]) > gmax:
-                gmax = fabs(gv[i])
-            if (sd[i] > 0 and not isfinite(up[i])) or (sd[i] < 0 and not isfinite(lo[i])):
-                sd[i] = 0  # a coordinate cannot be held at an infinite bound
-        ptol = 1e-12 * scale
-        dtol = 1e-13 * gmax
-        # primal–dual rounds
-        for _ in range(pdas_rounds):
-            it += 1
-            if _box_eqp(h, gv, lo, up, sd, n, x, work, idx) != 0:
-                return out, it, False
-            changed = 0
-            for i in range(n):
-                if sd[i] == 0:
-                    if x[i] > up[i] + ptol:
-                        sd[i] = 2
-                        changed = 1
-                    elif x[i] < lo[i] - ptol:
-                        sd[i] = -2
-                        changed = 1
-                else:
-                    mu = _box_mu(h, gv, x, n, i)
-                    if (sd[i] > 0 and mu < -dtol) or (sd[i] < 0 and mu > dtol):
-                        sd[i] = 3
-                        changed = 1
-            for i in range(n):  # apply the round's changes at once
-                if sd[i] == 2:
-                    sd[i] = 1
-                elif sd[i] == -2:
-                    sd[i] = -1
-                elif sd[i] == 3:
-                    sd[i] = 0
-            if not changed:
-                converged = True
-                return out, it, True
-        # primal phase from the last point clipped into the box
-        for i in range(n):
-            if x[i] >= up[i]:
-                x[i], sd[i] = up[i], 1
-            elif x[i] <= lo[i]:
-                x[i], sd[i] = lo[i], -1
-            else:
-                sd[i] = 0
-        for _ in range(max_steps):
-            it += 1
-            if _box_eqp(h, gv, lo, up, sd, n, xt, work, idx) != 0:
-                return out, it, False
-            alpha = 1.0
-            j = -1
-            for i in range(n):
-                if sd[i] == 0:
-                    d = xt[i] - x[i]
-                    if d > 0.0 and up[i] - x[i] < alpha * d:
-                        alpha, j = (up[i] - x[i]) / d, i
-                    elif d < 0.0 and lo[i] - x[i] > alpha * d:
-                        alpha, j = (lo[i] - x[i]) / d, i
-            if j >= 0:  # blocked: move to the bound and hold it
-                if alpha < 0.0:
-                    alpha = 0.0
-                for i in range(n):
-                    if sd[i] == 0:
-                        x[i] += alpha * (xt[i] - x[i])
-                if xt[j] > x[j]:
-                    x[j], sd[j] = up[j], 1
-                else:
-                    x[j], sd[j] = lo[j], -1
-                continue
-            memcpy(x, xt, n * sizeof(double))
-            worst, wv = -1, dtol
-            for i in range(n):
-                if sd[i] != 0:
-                    mu = _box_mu(h, gv, x, n, i)
-                    v = -mu if sd[i] > 0 else mu
-                    if v > wv:
-                        worst, wv = i, v
-            if worst < 0:
-                return out, it, True
-            sd[worst] = 0
-        return out, it, False
+        # H symmetric: its C and Fortran layouts read alike
+        status = _box_solve(_data(<cnp.ndarray> H), _data(<cnp.ndarray> g), _data(<cnp.ndarray> lb),
+                            _data(<cnp.ndarray> ub), <signed char*> cnp.PyArray_DATA(<cnp.ndarray> side),
+                            n, pdas_rounds, max_steps, _data(out), buf, idx, &solves)
     finally:
         PyMem_Free(buf)
         PyMem_Free(idx)
+    return out, solves, status == 0
+
+
+def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, lower_tol,
+                      upper_tol, side, double eps_rel, bint reachable_ok, int pdas_rounds,
+                      int max_steps):
+    """The first solve of the ``qp`` controller's lexicographic problem at a new state
+    (:mod:`wbc.control.active_set`, notation of :mod:`wbc.control.qp`): the working set of the
+    ε-QP, then the exact optimum on that working set, verified.
+
+    Inputs (Fortran-ordered matrices): Y_a (k × m), L_c (m × m, lower, Λ⁻¹ = L_c L_cᵀ), L_M
+    (k × k, lower, M = L_M L_Mᵀ = Φ⁻¹), Ĵᵀ = L_M D (k × m), L_G (m × m, lower Cholesky factor of
+    G = Dᵀ D, or None), the ideal torques Γ* (k), F_d (m), Γ₀ (k or None), the limits and the
+    limits widened by the tolerance of a free torque (k each), the first working set ``side``
+    (int8, k; updated in place).
+
+    1. The ε-QP ½ Γᵀ (Y_a Λ Y_aᵀ + ε Φ) Γ − (Y_a F + ε Φ Γ₀)ᵀ Γ over the box, ε = ``eps_rel`` ·
+       trace(Y_a Λ Y_aᵀ) / trace(Φ) (the secondary in the Φ metric: on the primary's minimisers
+       it differs from the H₂ form by a term the primary's multiplier absorbs, so the limit ε → 0
+       is the lexicographic optimum), Jacobi-scaled, by the method of :func:`box_qp`.
+    2. On its working set: if it leaves the force reachable (at most k − m torques held, N_aa
+       positive definite with pivot² ≥ 1e-8 M_ii, and ``reachable_ok``: L_G well conditioned),
+       Γ = Γ* + N[:, a] w with N_aa w = x_a − Γ*_a, N = M − Ĵᵀ G⁻¹ Ĵ; else, when the free torques
+       are at most m with a well-conditioned P_f (pivot² of the column-normalised Gram ≥ 1e-10),
+       the least-squares force error on them (normal equations in Y_a Λ Y_aᵀ). The KKT
+       conditions of :class:`wbc.control.active_set.ActiveSet` are checked: free torques within
+       the widened limits, the held ones' multipliers of the right sign (w in the first case; the
+       primary multipliers P_aᵀ(PΓ − p), column-normalised, below −1e-9 max|p| in the second — a
+       zero one needs the secondary level, left to the caller).
+
+    Returns:
+        (Γ, solves, status): status 0: Γ is the verified optimum (clipped into the limits);
+        1: the ε-QP converged and ``side`` is its working set, but the exact solve on it was not
+        verified here (Γ None); 2: the ε-QP did not converge (Γ None).
+    """
+    cdef Py_ssize_t k = cnp.PyArray_DIM(<cnp.ndarray> ideal, 0) if type(ideal) is np.ndarray else -1
+    cdef Py_ssize_t m = cnp.PyArray_DIM(<cnp.ndarray> force, 0) if type(force) is np.ndarray else -1
+    if k <= 0 or m <= 0 or m > MAX_TASK:
+        raise ValueError("ideal and force must be non-empty float64 vectors (m ≤ 6)")
+    _check_cvector(ideal, k, "ideal")
+    _check_cvector(force, m, "force")
+    _check_fmatrix(ya, k, m, "ya")
+    _check_fmatrix(lc, m, m, "lc")
+    _check_fmatrix(lm, k, k, "lm")
+    _check_fmatrix(jhat_t, k, m, "jhat_t")
+    if lg is not None:
+        _check_fmatrix(lg, m, m, "lg")
+    elif reachable_ok:
+        raise ValueError("reachable_ok needs lg")
+    if tau0 is not None:
+        _check_cvector(tau0, k, "tau0")
+    for vec, what in ((lower, "lower"), (upper, "upper"), (lower_tol, "lower_tol"), (upper_tol, "upper_tol")):
+        _check_cvector(vec, k, what)
+    _check_side(side, k)
+    cdef const double* Y = _data(<cnp.ndarray> ya)
+    cdef const double* Lc = _data(<cnp.ndarray> lc)
+    cdef const double* LM = _data(<cnp.ndarray> lm)
+    cdef const double* JT = _data(<cnp.ndarray> jhat_t)
+    cdef const double* LG = _data(<cnp.ndarray> lg) if lg is not None else NULL
+    cdef const double* gam = _data(<cnp.ndarray> ideal)
+    cdef const double* F = _data(<cnp.ndarray> force)
+    cdef const double* T0 = _data(<cnp.ndarray> tau0) if tau0 is not None else NULL
+    cdef const double* lo = _data(<cnp.ndarray> lower)
+    cdef const double* up = _data(<cnp.ndarray> upper)
+    cdef const double* lot = _data(<cnp.ndarray> lower_tol)
+    cdef const double* upt = _data(<cnp.ndarray> upper_tol)
+    cdef signed char* sd = <signed char*> cnp.PyArray_DATA(<cnp.ndarray> side)
+    cdef int n = <int> k, mm = <int> m
+    cdef Py_ssize_t kk = k * k
+    cdef double* buf = <double*> PyMem_Malloc((9 * kk + 16 * k + 2 * m * k + 4 * m + 8) * sizeof(double))
+    cdef int* ibuf = <int*> PyMem_Malloc((3 * k + 3) * sizeof(int))
+    if buf == NULL or ibuf == NULL:
+        PyMem_Free(buf)
+        PyMem_Free(ibuf)
+        raise MemoryError()
+    cdef double* B = buf                   # Λ Y_aᵀ, m × k
+    cdef double* HP = B + m * k            # Y_a Λ Y_aᵀ = Pᵀ P, k × k
+    cdef double* Ri = HP + kk              # L_M⁻¹
+    cdef double* PHI = Ri + kk             # Φ
+    cdef double* Hs = PHI + kk             # the scaled ε-QP Hessian
+    cdef double* work = Hs + kk            # 2 k² + 2 k (the box method's)
+    cdef double* NFA = work + 2 * kk + 2 * k  # N[:, a] (k × na)
+    cdef double* NAA = NFA + kk            # N_aa, then the free block of Pᵀ P
+    cdef double* LN = NAA + kk             # its Cholesky factor
+    cdef double* GJ = LN + kk              # G⁻¹ Ĵ[:, a], m × na
+    cdef double* gP = GJ + m * k           # −Y_a F = −Pᵀ p
+    cdef double* gs = gP + k
+    cdef double* dsc = gs + k
+    cdef double* lbs = dsc + k
+    cdef double* ubs = lbs + k
+    cdef double* z = ubs + k
+    cdef double* mdiag = z + k
+    cdef double* w = mdiag + k
+    cdef double* x = w + k
+    cdef double* grad = x + k
+    cdef double* pv = grad + k             # p = L_cᵀ F (m)
+    cdef double* vm = pv + m               # an m-vector
+    cdef int* idx = ibuf
+    cdef int* held = ibuf + k + 1
+    cdef int* freei = held + k + 1
+    cdef int i, j, l, r, c, p0, na = 0, nf = 0, solves = 0, status
+    cdef double s, s2, tr_hp = 0.0, tr_phi = 0.0, eps, top, bot, thr, tol1, cn
+    tau = None
+    try:
+        # Λ Y_aᵀ (columns by Cholesky solves with L_c), Pᵀ P = Y_a Λ Y_aᵀ, −Y_a F
+        for i in range(n):
+            for l in range(mm):
+                B[l + i * mm] = Y[i + l * n]
+            _cho_solve(Lc, mm, B + i * mm)
+        for j in range(n):
+            for i in range(j, n):
+                s = 0.0
+                for l in range(mm):
+                    s += Y[i + l * n] * B[l + j * mm]
+                HP[i + j * n] = s
+                HP[j + i * n] = s
+            s = 0.0
+            for l in range(mm):
+                s += Y[j + l * n] * F[l]
+            gP[j] = -s
+            tr_hp += HP[j + j * n]
+        # Φ = L_M⁻ᵀ L_M⁻¹ and diag(M)
+        for j in range(n):
+            for i in range(j):
+                Ri[i + j * n] = 0.0
+            Ri[j + j * n] = 1.0 / LM[j + j * n]
+            for i in range(j + 1, n):
+                s = 0.0
+                for p0 in range(j, i):
+                    s -= LM[i + p0 * n] * Ri[p0 + j * n]
+                Ri[i + j * n] = s / LM[i + i * n]
+        for j in range(n):
+            for i in range(j, n):
+                s = 0.0
+                for p0 in range(i, n):
+                    s += Ri[p0 + i * n] * Ri[p0 + j * n]
+                PHI[i + j * n] = s
+                PHI[j + i * n] = s
+            tr_phi += PHI[j + j * n]
+            s = 0.0
+            for p0 in range(j + 1):
+                s += LM[j + p0 * n] * LM[j + p0 * n]
+            mdiag[j] = s
+        if not (tr_hp > 0.0 and tr_phi > 0.0 and isfinite(tr_hp) and isfinite(tr_phi)):
+            return None, 0, 2
+        eps = eps_rel * tr_hp / tr_phi
+        # the ε-QP, Jacobi-scaled (z = Γ / d)
+        for i in range(n):
+            s = HP[i + i * n] + eps * PHI[i + i * n]
+            if not s > 0.0:
+                return None, 0, 2
+            dsc[i] = 1.0 / sqrt(s)
+        for j in range(n):
+            s = gP[j]
+            if T0 != NULL:
+                for l in range(n):
+                    s -= eps * PHI[j + l * n] * T0[l]
+            gs[j] = dsc[j] * s
+            lbs[j] = lo[j] / dsc[j]
+            ubs[j] = up[j] / dsc[j]
+            for i in range(n):
+                Hs[i + j * n] = dsc[i] * (HP[i + j * n] + eps * PHI[i + j * n]) * dsc[j]
+        status = _box_solve(Hs, gs, lbs, ubs, sd, n, pdas_rounds, max_steps, z, work, idx, &solves)
+        if status != 0:
+            return None, solves, 2
+        solves += 1  # the exact solve on its working set
+        for i in range(n):
+            if sd[i] != 0:
+                held[na] = i
+                na += 1
+                x[i] = up[i] if sd[i] > 0 else lo[i]
+            else:
+                freei[nf] = i
+                nf += 1
+        if na == 0:
+            return None, solves, 1  # (the ideal torques, which are beyond a limit)
+        # the force reachable with this working set: Γ = Γ* + N[:, a] w
+        if reachable_ok and na <= n - mm:
+            for r in range(na):
+                j = held[r]
+                for l in range(mm):
+                    vm[l] = JT[j + l * n]
+                _cho_solve(LG, mm, vm)
+                for l in range(mm):
+                    GJ[l + r * mm] = vm[l]
+                for i in range(n):
+                    s = 0.0
+                    c = i if i < j else j
+                    for p0 in range(c + 1):
+                        s += LM[i + p0 * n] * LM[j + p0 * n]
+                    for l in range(mm):
+                        s -= JT[i + l * n] * vm[l]
+                    NFA[i + r * n] = s
+            for c in range(na):
+                for r in range(c, na):
+                    NAA[r + c * na] = NFA[held[r] + c * n]
+            if _dense_cholesky(NAA, na, LN, na) == 0:
+                s = 1.0
+                for r in range(na):
+                    if not LN[r + r * na] * LN[r + r * na] >= 1e-8 * mdiag[held[r]]:
+                        s = 0.0
+                        break
+                if s > 0.0:
+                    for r in range(na):
+                        w[r] = x[held[r]] - gam[held[r]]
+                    _cho_solve(LN, na, w)
+                    top, bot = -INFINITY, INFINITY
+                    for r in range(na):
+                        s = w[r] if sd[held[r]] > 0 else -w[r]
+                        if s > top:
+                            top = s
+                        if s < bot:
+                            bot = s
+                    if top > 0.0:
+                        thr = 1e-9 * (top if top > -bot else -bot)
+                        for r in range(na):
+                            s = w[r] if sd[held[r]] > 0 else -w[r]
+                            if s > thr:
+                                return None, solves, 1  # a held torque to release
+                    for r in range(nf):
+                        i = freei[r]
+                        s = gam[i]
+                        for c in range(na):
+                            s += NFA[i + c * n] * w[c]
+                        if not (lot[i] <= s <= upt[i]):
+                            return None, solves, 1  # a free torque beyond a limit
+                        x[i] = s
+                    tau = _vector(k)
+                    for i in range(n):
+                        _data(tau)[i] = x[i] if x[i] < up[i] else up[i]
+                        if _data(tau)[i] < lo[i]:
+                            _data(tau)[i] = lo[i]
+                    return tau, solves, 0
+        # the force unreachable: the free torques minimise the force error (at most m of them)
+        if nf > mm:
+            return None, solves, 1
+        if nf:
+            for c in range(nf):
+                for r in range(c, nf):
+                    NAA[r + c * nf] = HP[freei[r] + freei[c] * n]
+            if _dense_cholesky(NAA, nf, LN, nf) != 0:
+                return None, solves, 1
+            for r in range(nf):
+                if not LN[r + r * nf] * LN[r + r * nf] >= 1e-10 * HP[freei[r] + freei[r] * n]:
+                    return None, solves, 1
+            for r in range(nf):
+                i = freei[r]
+                s = -gP[i]
+                for c in range(na):
+                    s -= HP[i + held[c] * n] * x[held[c]]
+                w[r] = s
+            _cho_solve(LN, nf, w)
+            for r in range(nf):
+                i = freei[r]
+                if not (lot[i] <= w[r] <= upt[i]):
+                    return None, solves, 1
+                x[i] = w[r]
+        # primary multipliers of the held torques, column-normalised: < −1e-9 max|p|
+        s2 = 0.0
+        for i in range(mm):
+            s = 0.0
+            for l in range(i, mm):
+                s += Lc[l + i * mm] * F[l]
+            if fabs(s) > s2:
+                s2 = fabs(s)
+        tol1 = 1e-9 * (s2 if s2 > 1e-300 else 1e-300)
+        for r in range(na):
+            i = held[r]
+            s = gP[i]
+            for l in range(n):
+                s += HP[i + l * n] * x[l]
+            cn = HP[i + i * n]
+            cn = sqrt(cn) if cn > 0.0 else 1.0
+            s = s / cn if sd[i] > 0 else -s / cn
+            if s >= -tol1:
+                return None, solves, 1  # to release, or decided by the secondary level
+        tau = _vector(k)
+        for i in range(n):
+            _data(tau)[i] = x[i] if x[i] < up[i] else up[i]
+            if _data(tau)[i] < lo[i]:
+                _data(tau)[i] = lo[i]
+        return tau, solves, 0
+    finally:
+        PyMem_Free(buf)
+        PyMem_Free(ibuf)

@@ -16,7 +16,7 @@ from scipy.linalg.lapack import dgeqrf, dgesdd, dorgqr, dposv, dpotrf, dpotrs
 
 from wbc._native import _fused
 from wbc.control.qp_common import ABSURD_RATIO, limit_thresholds
-from wbc.control.qp_problem import scaled_qp, tri_solve
+from wbc.control.qp_problem import tri_solve
 from wbc.util.linalg import trtrs as dtrtrs  # BLAS-backed: one thread for small solves
 
 # ---------------------------------------------------------------------- warm-started active set
@@ -34,7 +34,7 @@ PDAS_ROUNDS = 3
 """Primal–dual rounds before the (monotone) primal active-set phase takes over."""
 
 BOX_QP_ROUNDS = 8
-"""Primal–dual rounds of the compiled ε-QP solve (:func:`eps_qp_working_set`) before its primal
+"""Primal–dual rounds of the compiled ε-QP solve (:func:`first_solve`) before its primal
 phase takes over."""
 
 
@@ -343,26 +343,52 @@ class ActiveSet:
         return x, a, None, g2
 
 
-# ---------------------------------------------------------------------- a working set from the ε-QP
-def eps_qp_working_set(pb, force, tau0, ideal, lim: TorqueLimits, side) -> tuple[np.ndarray, int] | None:
-    """(working set, linear solves) of the optimum of the ε-QP, or None (no compiled core, or
-    the solve did not converge).
+# ---------------------------------------------------------------------- the first solve of a state
+EPS_QP_WEIGHT = 1e-8
+"""ε of the ε-QP whose working set starts the exact method at a new state, relative to the
+primary's scale: ε = weight · trace(Pᵀ P) / trace(Φ) (:func:`wbc._fused.lexicographic_box`)."""
 
-    The ε-QP (½ Γᵀ H Γ + gᵀ Γ, H = Pᵀ P + ε H₂, Jacobi-scaled as the backend sees it:
-    :func:`~wbc.control.qp_problem.scaled_qp`) has the lexicographic problem's working set for a
-    small ε (barring multipliers within O(ε) of zero). It is solved by the compiled box-QP
-    active-set method (:func:`wbc._fused.box_qp`, from the working set ``side``), a few µs where
-    the working-set rounds of :class:`ActiveSet` cost tens of µs each in Python; the caller
-    gives the working set to :meth:`ActiveSet.run`, which finds the exact optimum from it and
-    verifies it. The torque limits must be those of ``lim``.
+
+def first_solve(pb, force, tau0, ideal, lim: TorqueLimits, side) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    """(Γ, working set, linear solves) of the compiled first solve of a new state
+    (:func:`wbc._fused.lexicographic_box`): Γ the verified lexicographic optimum, or None with the
+    working set of the ε-QP for :meth:`ActiveSet.run` (the exact solve on it needs the secondary
+    level or a rank decision), or (None, None, ·) when there is no compiled core, Λ⁻¹ is
+    numerically singular, or the ε-QP did not converge.
+
+    The ε-QP (primary Pᵀ P = Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ) has the
+    lexicographic problem's working set for a small ε, barring multipliers within O(ε) of zero;
+    its active-set method and the exact solve on its working set run in the compiled core, where
+    each round of :class:`ActiveSet` costs tens of µs in NumPy calls. ``side`` is the first
+    working set (not modified); the limits are those of ``lim``.
     """
-    if _fused is None:
-        return None
-    sqp = scaled_qp(pb, force, tau0, ideal, lim.lower, lim.upper, False)
+    t = pb.t
+    if _fused is None or pb.damped:
+        return None, None, 0
+    lc = t._lambda_inv_factor
+    lg = pb.gram_factor
+    if lc is None or lg is None:
+        return None, None, 0
     start = np.array(side, dtype=np.int8)
-    _, solves, converged = _fused.box_qp(
-        sqp.H, sqp.g, sqp.lb, sqp.ub, start, BOX_QP_ROUNDS, 3 * start.size + 10
+    tau, solves, status = _fused.lexicographic_box(
+        np.asfortranarray(t._ya),
+        lc,
+        t.actuated_inertia_cholesky,
+        np.asfortranarray(t._jhat_t),
+        lg,
+        ideal,
+        force,
+        tau0,
+        lim.lower,
+        lim.upper,
+        lim.lbt,
+        lim.ubt,
+        start,
+        EPS_QP_WEIGHT,
+        pb.rc >= _GRAM_RCOND,
+        BOX_QP_ROUNDS,
+        3 * start.size + 10,
     )
-    if not converged:
-        return None
-    return start, solves
+    if status == 2:
+        return None, None, solves
+    return tau, start, solves

@@ -127,7 +127,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
-from wbc.control.active_set import ActiveSet, TorqueLimits, eps_qp_working_set
+from wbc.control.active_set import ActiveSet, TorqueLimits, first_solve
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
 from wbc.control.polish import polish_lexicographic, polish_weighted
@@ -666,23 +666,27 @@ class QPController(QPControllerBase):
                 side[(side < 0) & (lim.lower == -np.inf)] = 0
         solves = 0
         try:
-            solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
             if self.exact_force or not pb.t.robot.uses_compiled_core:
+                solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
                 out = solver.run(side, 3 * side.size + 10)
             else:
                 out = None
                 if self._side is not None and _near(ideal, getattr(self, "_side_ideal", None)):
                     # the previous step's active set, of a nearby state: one round (it is the
                     # optimum in most closed-loop steps)
+                    solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
                     out = solver.run(side.copy(), 0, rounds=1)
                     solves = 0 if out is not None else 1
-                if out is None:  # the working set of the ε-QP, compiled, then exact from it
-                    found = eps_qp_working_set(pb, force, tau0, ideal, lim, side)
-                    if found is not None:
-                        solves += found[1]
-                        out = solver.run(found[0], 3 * side.size + 10)
-                    else:  # (not converged) the method from the first working set alone
-                        out = solver.run(side, 3 * side.size + 10)
+                if out is None:  # the ε-QP's working set and the exact solve on it, compiled
+                    tau, found, count = first_solve(pb, force, tau0, ideal, lim, side)
+                    solves += count
+                    if tau is not None:
+                        out = (tau, found, 0)
+                    else:  # the exact method from the ε-QP's working set (else the first one)
+                        solver = self._as
+                        if solver is None:
+                            solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
+                        out = solver.run(side if found is None else found, 3 * side.size + 10)
         except (LinAlgError, ValueError):
             out = None
         if out is None:
