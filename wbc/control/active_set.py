@@ -349,22 +349,25 @@ EPS_QP_WEIGHT = 1e-8
 primary's scale: ε = weight · trace(Pᵀ P) / trace(Φ) (:func:`wbc._fused.lexicographic_box`)."""
 
 
-def first_solve(pb, force, tau0, ideal, lim: TorqueLimits, side) -> tuple[np.ndarray | None, np.ndarray | None, int]:
-    """(Γ, working set, linear solves) of the compiled first solve of a new state
-    (:func:`wbc._fused.lexicographic_box`): Γ the verified lexicographic optimum, or None with the
-    working set of the ε-QP for :meth:`ActiveSet.run` (the exact solve on it needs the secondary
-    level or a rank decision), or (None, None, ·) when there is no compiled core, Λ⁻¹ is
-    numerically singular, or the ε-QP did not converge.
+def first_solve(
+    pb, force, tau0, ideal, lim: TorqueLimits, side, try_first: bool = False
+) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    """(Γ, working set, linear solves) of the compiled solve of the lexicographic problem
+    (:func:`wbc._fused.lexicographic_box`): Γ the verified optimum; or None with the working set
+    of the ε-QP for :meth:`ActiveSet.run` (the exact solve on it was not verified there: a rank
+    decision, or a limit to add or release); or (None, None, ·) when there is no compiled core,
+    X is rank deficient or Λ⁻¹ numerically singular, or the ε-QP did not converge.
 
-    The ε-QP (primary Pᵀ P = Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ) has the
-    lexicographic problem's working set for a small ε, barring multipliers within O(ε) of zero;
-    its active-set method and the exact solve on its working set run in the compiled core, where
-    each round of :class:`ActiveSet` costs tens of µs in NumPy calls. ``side`` is the first
-    working set (not modified); the limits are those of ``lim``.
+    ``side`` is the first working set (not modified); with ``try_first`` (a previous step's
+    active set) the exact optimum on it is tried before the ε-QP. The ε-QP (primary Pᵀ P =
+    Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ) has the lexicographic problem's
+    working set for a small ε, barring multipliers within O(ε) of zero; its active-set method and
+    the exact solve run in the compiled core, where each round of :class:`ActiveSet` costs tens of
+    µs in NumPy calls. The limits are those of ``lim``.
     """
-    t = pb.t
     if _fused is None or pb.damped:
         return None, None, 0
+    t = pb.t
     lc = t._lambda_inv_factor
     lg = pb.gram_factor
     if lc is None or lg is None:
@@ -386,6 +389,7 @@ def first_solve(pb, force, tau0, ideal, lim: TorqueLimits, side) -> tuple[np.nda
         start,
         EPS_QP_WEIGHT,
         pb.rc >= _GRAM_RCOND,
+        try_first,
         BOX_QP_ROUNDS,
         3 * start.size + 10,
     )

@@ -670,23 +670,19 @@ class QPController(QPControllerBase):
                 solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
                 out = solver.run(side, 3 * side.size + 10)
             else:
-                out = None
-                if self._side is not None and _near(ideal, getattr(self, "_side_ideal", None)):
-                    # the previous step's active set, of a nearby state: one round (it is the
-                    # optimum in most closed-loop steps)
+                # compiled: the exact optimum on the first working set — the previous step's
+                # active set if the state is nearby (one solve in most closed-loop steps), else
+                # the limits the ideal torques exceed — then from the ε-QP's working set
+                if self._side is not None and not _near(ideal, getattr(self, "_side_ideal", None)):
+                    side = np.zeros(ideal.size, dtype=np.int8)
+                    side[ideal > lim.upper] = 1
+                    side[ideal < lim.lower] = -1
+                tau, found, solves = first_solve(pb, force, tau0, ideal, lim, side, True)
+                if tau is not None:
+                    out = (tau, found, 0)
+                else:  # the exact method from the ε-QP's working set (else the first one)
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
-                    out = solver.run(side.copy(), 0, rounds=1)
-                    solves = 0 if out is not None else 1
-                if out is None:  # the ε-QP's working set and the exact solve on it, compiled
-                    tau, found, count = first_solve(pb, force, tau0, ideal, lim, side)
-                    solves += count
-                    if tau is not None:
-                        out = (tau, found, 0)
-                    else:  # the exact method from the ε-QP's working set (else the first one)
-                        solver = self._as
-                        if solver is None:
-                            solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
-                        out = solver.run(side if found is None else found, 3 * side.size + 10)
+                    out = solver.run(side if found is None else found, 3 * side.size + 10)
         except (LinAlgError, ValueError):
             out = None
         if out is None:
