@@ -28,9 +28,11 @@ shipped ``humanoid`` (free-floating, 0.5 %). Each environment — the default on
 Usage::
 
     python tools/bench_first_solve.py [--states 300] [--seed 0] [--robots panda humanoid]
-        [--env default one] [--profile ROBOT]
+        [--env default one] [--repeat R] [--profile ROBOT]
 
-``--profile ROBOT``: instead of the table, cProfile of the ``first`` solves of that robot
+``--repeat R``: per state, the least time of R solves, each a first solve (the controller's warm
+start forgotten, the caches cleared): the cost without the scheduler's preemptions on a loaded
+machine. ``--profile ROBOT``: instead of the table, cProfile of the ``first`` solves of that robot
 (in the current environment), the top functions by cumulative and internal time.
 """
 
@@ -116,13 +118,14 @@ def _direct(pb_args, solver: str):
     return dt, np.asarray(x) * sqp.sd, bool(ok)
 
 
-def run(names: list[str], states: int, seed: int) -> list[dict]:
+def run(names: list[str], states: int, seed: int, repeat: int = 1) -> list[dict]:
     import numpy as np
 
     import wbc
     from wbc.control.qp import QPController
     from wbc.control.qp_problem import ReducedProblem
 
+    clock = time.perf_counter
     rows = []
     for name in names:
         robot, task, limits, draw = setup(name, states, seed)
@@ -131,38 +134,44 @@ def run(names: list[str], states: int, seed: int) -> list[dict]:
         times = {k: [] for k in ("first", "first|terms", "resolve", "daqp", "proxsuite", "ideal")}
         status, ok, direct_ok, rounds = {}, 0, 0, []
         for i, (q, f) in enumerate(draw + draw[:10]):  # 10 warm-up states, then the timed ones
-            record = i >= 10
-            robot.state_cache.clear()
-            t0 = time.perf_counter()
-            sol = full.solve(q, None, f)
-            t1 = time.perf_counter()
-            full.solve(q, None, f)
-            t2 = time.perf_counter()
-            robot.state_cache.clear()
-            t = wbc.compute_terms(robot, q, task)
-            t.gram_cholesky, t.inverse_task_inertia  # noqa: B018
-            t3 = time.perf_counter()
-            pre.solve(q, None, f, terms=t)
-            t4 = time.perf_counter()
-            pb = ReducedProblem(t, full.secondary_weight, full.rcond)
-            ideal = pb.ideal(f, None, full.damping)
-            args = (pb, f, None, ideal, limits[0], limits[1], False)
-            d_daqp, x_daqp, ok_d = _direct(args, "daqp")
-            d_prox, x_prox, ok_p = _direct(args, "proxsuite")
-            robot.state_cache.clear()
-            t5 = time.perf_counter()
-            wbc.ideal_torques(robot, q, task, f)
-            t6 = time.perf_counter()
-            if not record:
+            best = dict.fromkeys(times, np.inf)
+            for r in range(repeat):  # a repeat forgets the warm start: a first solve again
+                if r:
+                    full.reset()
+                    pre.reset()
+                robot.state_cache.clear()
+                t0 = clock()
+                sol = full.solve(q, None, f)
+                t1 = clock()
+                full.solve(q, None, f)
+                t2 = clock()
+                robot.state_cache.clear()
+                t = wbc.compute_terms(robot, q, task)
+                t.gram_cholesky, t.inverse_task_inertia  # noqa: B018
+                t3 = clock()
+                pre.solve(q, None, f, terms=t)
+                t4 = clock()
+                pb = ReducedProblem(t, full.secondary_weight, full.rcond)
+                ideal = pb.ideal(f, None, full.damping)
+                args = (pb, f, None, ideal, limits[0], limits[1], False)
+                d_daqp, _, ok_d = _direct(args, "daqp")
+                d_prox, _, ok_p = _direct(args, "proxsuite")
+                robot.state_cache.clear()
+                t5 = clock()
+                wbc.ideal_torques(robot, q, task, f)
+                t6 = clock()
+                for key, val in (
+                    ("first", t1 - t0),
+                    ("resolve", t2 - t1),
+                    ("first|terms", t4 - t3),
+                    ("daqp", d_daqp),
+                    ("proxsuite", d_prox),
+                    ("ideal", t6 - t5),
+                ):
+                    best[key] = min(best[key], val)
+            if i < 10:
                 continue
-            for key, val in (
-                ("first", t1 - t0),
-                ("resolve", t2 - t1),
-                ("first|terms", t4 - t3),
-                ("daqp", d_daqp),
-                ("proxsuite", d_prox),
-                ("ideal", t6 - t5),
-            ):
+            for key, val in best.items():
                 times[key].append(val * 1e6)
             status[sol.solver_status] = status.get(sol.solver_status, 0) + 1
             rounds.append(sol.iterations)
@@ -245,6 +254,9 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=list(ROBOTS))
     parser.add_argument("--env", nargs="+", default=["default", "one"], choices=["default", "one"])
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="per state, the least of this many fresh solves"
+    )
     parser.add_argument("--profile", choices=list(ROBOTS))
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -252,7 +264,7 @@ def main(argv=None) -> None:
         profile(args.profile, args.states, args.seed)
         return
     if args.child:
-        json.dump(run(args.robots, args.states, args.seed), sys.stdout)
+        json.dump(run(args.robots, args.states, args.seed, args.repeat), sys.stdout)
         return
     import wbc
 
@@ -263,14 +275,18 @@ def main(argv=None) -> None:
         if env_name == "one":
             env["OPENBLAS_NUM_THREADS"] = "1"
         cmd = [sys.executable, __file__, "--child", "--states", str(args.states), "--seed", str(args.seed)]
+        cmd += ["--repeat", str(args.repeat)]
+        load_before = os.getloadavg()[0]
         out = subprocess.run(cmd + ["--robots", *args.robots], env=env, capture_output=True, text=True)
         if out.returncode != 0:
             sys.stderr.write(out.stderr)
             raise SystemExit(out.returncode)
+        load_after = os.getloadavg()[0]
         label = "default environment" if env_name == "default" else "OPENBLAS_NUM_THREADS=1"
         header = (
             f"wbc {wbc.__version__}, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
-            f"{args.states} states, seed {args.seed}, load {os.getloadavg()[0]:.1f}"
+            f"{args.states} states, seed {args.seed}, repeat {args.repeat}, "
+            f"load {load_before:.1f} (before) {load_after:.1f} (after)"
         )
         print_table(label, header, json.loads(out.stdout))
 

@@ -6,6 +6,12 @@ phase if they do not settle, every answer verified by the KKT conditions. For a 
 leaves the force reachable the optimum is the ideal torques plus the least acceleration-energy
 correction that keeps the force (one Cholesky factorisation of a small matrix); otherwise a
 least-squares solve of the primary on the free torques. See :class:`ActiveSet`.
+
+:func:`first_solve` is the compiled counterpart (:func:`wbc._fused.lexicographic_box`): the same
+exact solve and KKT test on the first working set, else on the working set of the ε-QP found by a
+compiled box-QP active-set method — for a new state the previous step's active set is no guess,
+and the primal phase's rounds in NumPy cost tens of µs each. Where its test does not verify the
+answer, :meth:`ActiveSet.run` finishes from that working set.
 """
 
 from __future__ import annotations

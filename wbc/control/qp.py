@@ -83,8 +83,13 @@ without it:
   N = L_M (I − E Eᵀ) L_Mᵀ the inertia of the force null space (E an orthonormal basis of the
   range of D) — one Cholesky factorisation of the small N_aa, whose solution is the multiplier of
   the held torques; otherwise a least-squares solve of the primary on the few free torques (see
-  :class:`~wbc.control.active_set.ActiveSet`). Only if this fails is the backend called (its answer
-  is then polished).
+  :class:`~wbc.control.active_set.ActiveSet`). Where the compiled core is built (not with
+  ``exact_force``) this runs in it first (:func:`~wbc.control.active_set.first_solve`): the exact
+  optimum on the first working set, else on the working set of the ε-QP found by a compiled
+  box-QP active-set method — for a new state, unrelated to the previous step, the previous active
+  set is no guess, and this costs a few µs where the Python rounds cost tens each; the Python
+  method finishes from that working set when the compiled KKT test does not verify it. Only if
+  this fails is the backend called (its answer is then polished).
 
 For the backend the QP is Jacobi-scaled (Γ = c · d ∘ z with d_i = H_ii^{-1/2} and c the magnitude
 of the warm start), so that every backend sees a unit-diagonal Hessian, O(1) variables and
