@@ -30,9 +30,9 @@ cdef int _box_eqp(const double* H, const double* g, const double* lb, const doub
     for r in range(nf):
         i = free_idx[r]
         s = -g[i]
-        for j in range(n):
+        for j in range(n):  # (H symmetric: column i, contiguous)
             if side[j] != 0:
-                s -= H[i + j * n] * z[j]
+                s -= H[j + i * n] * z[j]
         rhs[r] = s
         for c in range(r, nf):
             hff[c + r * nf] = H[free_idx[c] + i * n]
@@ -48,8 +48,9 @@ cdef inline double _box_mu(const double* H, const double* g, const double* z, in
     """−(H z + g)_i: the multiplier of coordinate i held at a bound (≥ 0 at ub, ≤ 0 at lb)."""
     cdef int j
     cdef double s = g[i]
+    cdef const double* col = H + i * n  # (H symmetric: column i, contiguous)
     for j in range(n):
-        s += H[i + j * n] * z[j]
+        s += col[j] * z[j]
     return -s
 
 
@@ -266,15 +267,16 @@ cdef void _lex_phi(_Lex* d) noexcept:
     cdef double* Ri = d.Ri
     if d.phi_ready:
         return
-    for j in range(n):
-        for i in range(j):
+    for j in range(n):  # column j of L_M⁻¹: forward substitution by columns of L_M (contiguous)
+        for i in range(n):
             Ri[i + j * n] = 0.0
-        Ri[j + j * n] = 1.0 / LM[j + j * n]
-        for i in range(j + 1, n):
-            s = 0.0
-            for p in range(j, i):
-                s -= LM[i + p * n] * Ri[p + j * n]
-            Ri[i + j * n] = s / LM[i + i * n]
+        Ri[j + j * n] = 1.0
+        for p in range(j, n):
+            s = Ri[p + j * n] / LM[p + p * n]
+            Ri[p + j * n] = s
+            if s != 0.0:
+                for i in range(p + 1, n):
+                    Ri[i + j * n] -= LM[i + p * n] * s
     for j in range(n):
         for i in range(j, n):
             s = 0.0
@@ -400,14 +402,18 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
             for l in range(mm):
                 vm[l] = d.JT[j + l * n]
             _cho_solve(d.LG, mm, vm)
+            # N[:, j] = M[:, j] − Ĵᵀ G⁻¹ Ĵ[:, j], M[:, j] = Σ_{p ≤ j} L_M[:, p] L_M[j, p]
             for i in range(n):
-                s = 0.0
-                c = i if i < j else j
-                for p0 in range(c + 1):
-                    s += d.LM[i + p0 * n] * d.LM[j + p0 * n]
-                for l in range(mm):
-                    s -= d.JT[i + l * n] * vm[l]
-                NFA[i + r * n] = s
+                NFA[i + r * n] = 0.0
+            for p0 in range(j + 1):
+                s = d.LM[j + p0 * n]
+                if s != 0.0:
+                    for i in range(p0, n):
+                        NFA[i + r * n] += d.LM[i + p0 * n] * s
+            for l in range(mm):
+                s = vm[l]
+                for i in range(n):
+                    NFA[i + r * n] -= d.JT[i + l * n] * s
         for c in range(na):
             for r in range(c, na):
                 W[r + c * na] = NFA[held[r] + c * n]
@@ -458,7 +464,7 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
             i = freei[r]
             s = -d.gP[i]
             for c in range(na):
-                s -= d.HP[i + held[c] * n] * x[held[c]]
+                s -= d.HP[held[c] + i * n] * x[held[c]]
             w[j] = s / cn[r]
         _lower_solve(W, nf, rank, w)
         _upper_solve(W, nf, rank, w)
@@ -517,8 +523,8 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
     for r in range(na):
         i = held[r]
         s = d.gP[i]
-        for l in range(n):
-            s += d.HP[i + l * n] * x[l]
+        for l in range(n):  # (Pᵀ P symmetric: column i)
+            s += d.HP[l + i * n] * x[l]
         top = d.HP[i + i * n]
         top = sqrt(top) if top > 0.0 else 1.0
         s = s / top if sd[i] > 0 else -s / top
@@ -559,8 +565,8 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
 
 
 def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, lower_tol,
-                      upper_tol, side, double eps_rel, bint reachable_ok, bint try_first,
-                      int pdas_rounds, int max_steps):
+                      upper_tol, side, previous, previous_ideal, double near, double eps_rel,
+                      bint reachable_ok, int pdas_rounds, int max_steps):
     """The lexicographic problem of the ``qp`` controller at one state
     (:mod:`wbc.control.active_set`, notation of :mod:`wbc.control.qp`): the exact optimum on a
     working set, found from the ε-QP's, verified by the KKT conditions.
@@ -568,11 +574,14 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
     Inputs (Fortran-ordered matrices): Y_a (k × m), L_c (m × m, lower, Λ⁻¹ = L_c L_cᵀ), L_M
     (k × k, lower, M = L_M L_Mᵀ = Φ⁻¹), Ĵᵀ = L_M D (k × m), L_G (m × m, lower Cholesky factor of
     G = Dᵀ D), the ideal torques Γ* (k), F_d (m), Γ₀ (k or None), the limits and the limits
-    widened by the tolerance of a free torque (k each), the first working set ``side`` (int8, k;
-    updated in place to the final one).
+    widened by the tolerance of a free torque (k each); ``side`` (int8, k, writeable) receives the
+    final working set; ``previous`` (int8, k, or None) is the previous step's active set and
+    ``previous_ideal`` (k or None) that step's ideal torques.
 
-    1. With ``try_first``: the exact optimum on ``side`` (a previous step's active set).
-    2. Else, or if that is not verified: the ε-QP ½ Γᵀ (Y_a Λ Y_aᵀ + ε Φ) Γ − (Y_a F + ε Φ Γ₀)ᵀ Γ
+    1. The first working set: ``previous`` if given and the ideal torques moved by at most
+       ``near`` times their largest magnitude since (or ``previous_ideal`` is None), else the
+       limits the ideal torques exceed; the exact optimum on it.
+    2. If that is not verified: the ε-QP ½ Γᵀ (Y_a Λ Y_aᵀ + ε Φ) Γ − (Y_a F + ε Φ Γ₀)ᵀ Γ
        over the box, ε = ``eps_rel`` · trace(Y_a Λ Y_aᵀ) / trace(Φ) (the secondary in the Φ
        metric: on the primary's minimisers it differs from the H₂ form by a term the primary's
        multiplier absorbs, so the limit ε → 0 is the lexicographic optimum), Jacobi-scaled, by
@@ -613,6 +622,14 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
     _check_cvector(lower_tol, k, "lower_tol")
     _check_cvector(upper_tol, k, "upper_tol")
     _check_side(side, k)
+    if previous is not None:
+        if type(previous) is not np.ndarray or cnp.PyArray_TYPE(<cnp.ndarray> previous) != cnp.NPY_INT8 \
+                or cnp.PyArray_NDIM(<cnp.ndarray> previous) != 1 \
+                or cnp.PyArray_DIM(<cnp.ndarray> previous, 0) != k \
+                or not cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray> previous):
+            raise ValueError(f"previous must be a contiguous int8 vector of size {k}")
+        if previous_ideal is not None:
+            _check_cvector(previous_ideal, k, "previous_ideal")
     cdef int n = <int> k, mm = <int> m
     cdef Py_ssize_t kk = k * k
     cdef double* buf = <double*> PyMem_Malloc((11 * kk + 14 * k + m * k + 2 * m + 8) * sizeof(double))
@@ -666,6 +683,8 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
     cdef signed char* sd = <signed char*> cnp.PyArray_DATA(<cnp.ndarray> side)
     cdef int i, j, l, p0, solves = 0, status
     cdef double s, tr_hp = 0.0, tr_phi = 0.0, eps
+    cdef const double* pi
+    cdef bint warm
     try:
         # Λ Y_aᵀ (columns by Cholesky solves with L_c), Pᵀ P = Y_a Λ Y_aᵀ, −Y_a F, diag(M)
         for i in range(n):
@@ -688,13 +707,31 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
             for p0 in range(j + 1):
                 s += d.LM[j + p0 * n] * d.LM[j + p0 * n]
             d.mdiag[j] = s
+        # the first working set: the previous step's active set at a nearby state, else the
+        # limits the ideal torques exceed
+        warm = previous is not None
+        if warm and previous_ideal is not None:
+            pi = _data(<cnp.ndarray> previous_ideal)
+            s = 0.0
+            tr_phi = 0.0
+            for i in range(n):
+                if fabs(d.gam[i] - pi[i]) > s:
+                    s = fabs(d.gam[i] - pi[i])
+                if fabs(d.gam[i]) > tr_phi:
+                    tr_phi = fabs(d.gam[i])
+            warm = s <= near * tr_phi
+            tr_phi = 0.0
+        if warm:
+            memcpy(sd, cnp.PyArray_DATA(<cnp.ndarray> previous), n * sizeof(signed char))
+        else:
+            for i in range(n):
+                sd[i] = 1 if d.gam[i] > d.up[i] else (-1 if d.gam[i] < d.lo[i] else 0)
         for i in range(n):
             if (sd[i] > 0 and not isfinite(d.up[i])) or (sd[i] < 0 and not isfinite(d.lo[i])):
                 sd[i] = 0  # a torque cannot be held at an infinite limit
-        if try_first:
-            solves = 1
-            if _lex_exact(&d, sd, x) == 0:
-                return _clipped(x, d.lo, d.up, n), solves, 0
+        solves = 1
+        if _lex_exact(&d, sd, x) == 0:
+            return _clipped(x, d.lo, d.up, n), solves, 0
         # the ε-QP, Jacobi-scaled (z = Γ / d)
         _lex_phi(&d)
         for j in range(n):
@@ -711,7 +748,7 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
             s = d.gP[j]
             if d.T0 != NULL:
                 for l in range(n):
-                    s -= eps * d.PHI[j + l * n] * d.T0[l]
+                    s -= eps * d.PHI[l + j * n] * d.T0[l]
             gs[j] = dsc[j] * s
             lbs[j] = d.lo[j] / dsc[j]
             ubs[j] = d.up[j] / dsc[j]

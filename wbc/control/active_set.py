@@ -350,13 +350,19 @@ class ActiveSet:
 
 
 # ---------------------------------------------------------------------- the first solve of a state
+WARM_NEAR = 0.2
+"""The previous step's active set starts :func:`first_solve` when the ideal torques moved by at
+most this fraction of their largest magnitude since that step (a control loop's next state);
+otherwise the state is a new one, for which it is no guess, and the limits the ideal torques
+exceed start it."""
+
 EPS_QP_WEIGHT = 1e-8
 """ε of the ε-QP whose working set starts the exact method at a new state, relative to the
 primary's scale: ε = weight · trace(Pᵀ P) / trace(Φ) (:func:`wbc._fused.lexicographic_box`)."""
 
 
 def first_solve(
-    pb, force, tau0, ideal, lim: TorqueLimits, side, try_first: bool = False
+    pb, force, tau0, ideal, lim: TorqueLimits, previous=None, previous_ideal=None
 ) -> tuple[np.ndarray | None, np.ndarray | None, int]:
     """(Γ, working set, linear solves) of the compiled solve of the lexicographic problem
     (:func:`wbc._fused.lexicographic_box`): Γ the verified optimum; or None with the working set
@@ -364,12 +370,14 @@ def first_solve(
     decision, or a limit to add or release); or (None, None, ·) when there is no compiled core,
     X is rank deficient or Λ⁻¹ numerically singular, or the ε-QP did not converge.
 
-    ``side`` is the first working set (not modified); with ``try_first`` (a previous step's
-    active set) the exact optimum on it is tried before the ε-QP. The ε-QP (primary Pᵀ P =
-    Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ) has the lexicographic problem's
-    working set for a small ε, barring multipliers within O(ε) of zero; its active-set method and
-    the exact solve run in the compiled core, where each round of :class:`ActiveSet` costs tens of
-    µs in NumPy calls. The limits are those of ``lim``.
+    The first working set is ``previous`` (the previous step's active set, not modified) when the
+    ideal torques moved by at most :data:`WARM_NEAR` of their largest magnitude since
+    ``previous_ideal`` (a control loop's next state), else the limits the ideal torques exceed; the
+    exact optimum on it is tried first, then on the working set of the ε-QP (primary Pᵀ P =
+    Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ), which is the lexicographic
+    problem's for a small ε, barring multipliers within O(ε) of zero. Both run in the compiled
+    core, where each round of :class:`ActiveSet` costs tens of µs in NumPy calls. The limits are
+    those of ``lim``.
     """
     if _fused is None or pb.damped:
         return None, None, 0
@@ -378,7 +386,7 @@ def first_solve(
     lg = pb.gram_factor
     if lc is None or lg is None:
         return None, None, 0
-    start = np.array(side, dtype=np.int8)
+    side = np.empty(ideal.size, dtype=np.int8)
     tau, solves, status = _fused.lexicographic_box(
         np.asfortranarray(t._ya),
         lc,
@@ -392,13 +400,15 @@ def first_solve(
         lim.upper,
         lim.lbt,
         lim.ubt,
-        start,
+        side,
+        previous,
+        previous_ideal,
+        WARM_NEAR,
         EPS_QP_WEIGHT,
         pb.rc >= _GRAM_RCOND,
-        try_first,
         BOX_QP_ROUNDS,
-        3 * start.size + 10,
+        3 * side.size + 10,
     )
     if status == 2:
         return None, None, solves
-    return tau, start, solves
+    return tau, side, solves

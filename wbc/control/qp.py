@@ -195,20 +195,6 @@ _MSG_TINY = (
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
 
 
-WARM_NEAR = 0.2
-"""The previous step's active set is tried first when the ideal torques moved by at most this
-fraction of their largest magnitude since that step (a control loop's next state); otherwise the
-state is a new one, for which it is no guess, and the ε-QP's working set is used instead."""
-
-
-def _near(ideal: np.ndarray, previous: np.ndarray | None) -> bool:
-    """True when ``previous`` (the ideal torques of the step whose active set is kept) is unknown
-    or within :data:`WARM_NEAR` of ``ideal`` (max norm, relative to the largest of ``ideal``)."""
-    if previous is None or previous.shape != ideal.shape:
-        return True
-    return float(abs(ideal - previous).max()) <= WARM_NEAR * float(abs(ideal).max())
-
-
 class QPController(QPControllerBase):
     """Torque-limited QP controller: actuated torques that best produce an end-effector force.
 
@@ -651,14 +637,8 @@ class QPController(QPControllerBase):
         self._as = None
         return tau
 
-    def _active_set(self, pb, force, tau0, ideal, lim):
-        """(Γ, rounds) from the warm-started active-set method
-        (:class:`~wbc.control.active_set.ActiveSet`), or None.
-
-        The first working set is the previous step's active set when there was one (limits tend
-        to stay active from one control step to the next), else the limits the ideal torques
-        exceed.
-        """
+    def _first_working_set(self, ideal, lim) -> np.ndarray:
+        """The previous step's active set (a copy), else the limits the ideal torques exceed."""
         side = self._side
         if side is None:
             side = np.zeros(ideal.size, dtype=np.int8)
@@ -669,25 +649,35 @@ class QPController(QPControllerBase):
             if not lim.finite:  # a torque cannot be held at an infinite limit
                 side[(side > 0) & (lim.upper == np.inf)] = 0
                 side[(side < 0) & (lim.lower == -np.inf)] = 0
+        return side
+
+    def _active_set(self, pb, force, tau0, ideal, lim):
+        """(Γ, rounds) from the warm-started active-set method
+        (:class:`~wbc.control.active_set.ActiveSet`), or None.
+
+        The first working set is the previous step's active set when there was one (limits tend
+        to stay active from one control step to the next), else the limits the ideal torques
+        exceed.
+        """
         solves = 0
         try:
             if self.exact_force or not pb.t.robot.uses_compiled_core:
+                side = self._first_working_set(ideal, lim)
                 solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
                 out = solver.run(side, 3 * side.size + 10)
             else:
                 # compiled: the exact optimum on the first working set — the previous step's
                 # active set if the state is nearby (one solve in most closed-loop steps), else
                 # the limits the ideal torques exceed — then from the ε-QP's working set
-                if self._side is not None and not _near(ideal, getattr(self, "_side_ideal", None)):
-                    side = np.zeros(ideal.size, dtype=np.int8)
-                    side[ideal > lim.upper] = 1
-                    side[ideal < lim.lower] = -1
-                tau, found, solves = first_solve(pb, force, tau0, ideal, lim, side, True)
+                prev = getattr(self, "_side_ideal", None) if self._side is not None else None
+                tau, found, solves = first_solve(pb, force, tau0, ideal, lim, self._side, prev)
                 if tau is not None:
                     out = (tau, found, 0)
                 else:  # the exact method from the ε-QP's working set (else the first one)
+                    if found is None:
+                        found = self._first_working_set(ideal, lim)
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
-                    out = solver.run(side if found is None else found, 3 * side.size + 10)
+                    out = solver.run(found, 3 * found.size + 10)
         except (LinAlgError, ValueError):
             out = None
         if out is None:
