@@ -66,6 +66,14 @@ def binding_case(robot, task, rng, magnitude):
     ideal = wbc.ideal_torques(robot, q, task, force, tau0)
     if not (np.any(ideal > upper) or np.any(ideal < lower)):
         tau0 = None  # (Γ₀ brought the ideal torques back within the limits)
+        ideal = wbc.ideal_torques(robot, q, task, force)
+    inside = np.flatnonzero((ideal < upper) & (ideal > lower))
+    if inside.size and rng.random() < 0.3:  # an infinite limit on a torque the ideal keeps within
+        j = int(rng.choice(inside))
+        if rng.random() < 0.5:
+            upper[j] = np.inf
+        else:
+            lower[j] = -np.inf
     return q, v, force, tau0, lower, upper
 
 
@@ -131,7 +139,6 @@ robots = st.builds(
 )
 
 
-@compiled
 @FIRST
 @given(
     robot=robots,
@@ -163,7 +170,8 @@ def test_first_solves_of_random_states_are_exact(robot, task_axes, seed, magnitu
                 assert_exact(robot, task, q, force, lower, upper, sol)
     finally:
         monkeypatch.undo()
-    assert counter.calls >= len(cases)  # the compiled first solve ran (it answers or hands over)
+    if robot.uses_compiled_core:  # the compiled first solve ran (it answers or hands over)
+        assert counter.calls >= len(cases)
 
 
 @compiled
