@@ -436,8 +436,8 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
                     thr = 1e-9 * (top if top > -bot else -bot)
                     for r in range(na):
                         s = w[r] if sd[held[r]] > 0 else -w[r]
-                        if s > thr:
-                            return 1  # a held torque to release
+                        if not s <= thr:
+                            return 1  # a held torque to release (or not a number)
                 for r in range(nf):
                     i = freei[r]
                     s = d.gam[i]
@@ -528,8 +528,8 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
         top = d.HP[i + i * n]
         top = sqrt(top) if top > 0.0 else 1.0
         s = s / top if sd[i] > 0 else -s / top
-        if s > tol1:
-            return 1  # a held torque to release
+        if not s <= tol1:
+            return 1  # a held torque to release (or not a number)
         if s >= -tol1:
             weak = True
         w[r] = s
@@ -559,8 +559,8 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
         for c in range(nf):
             s -= d.HP[i + freei[c] * n] * LN[c]
         s = s if sd[i] > 0 else -s
-        if s > tol2:
-            return 1  # a held torque to release (secondary level)
+        if not s <= tol2:
+            return 1  # a held torque to release (secondary level; or not a number)
     return 0
 
 
@@ -731,7 +731,9 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
                 sd[i] = 0  # a torque cannot be held at an infinite limit
         solves = 1
         if _lex_exact(&d, sd, x) == 0:
-            return _clipped(x, d.lo, d.up, n), solves, 0
+            tau = _clipped(x, d.lo, d.up, n)
+            if tau is not None:
+                return tau, solves, 0
         # the ε-QP, Jacobi-scaled (z = Γ / d)
         _lex_phi(&d)
         for j in range(n):
@@ -760,18 +762,23 @@ def lexicographic_box(ya, lc, lm, jhat_t, lg, ideal, force, tau0, lower, upper, 
             return None, solves, 2
         solves += 1  # the exact solve on its working set
         if _lex_exact(&d, sd, x) == 0:
-            return _clipped(x, d.lo, d.up, n), solves, 0
+            tau = _clipped(x, d.lo, d.up, n)
+            if tau is not None:
+                return tau, solves, 0
         return None, solves, 1
     finally:
         PyMem_Free(buf)
         PyMem_Free(ibuf)
 
 
-cdef cnp.ndarray _clipped(const double* x, const double* lo, const double* up, int n):
-    """x clipped into [lo, up], as a new vector."""
+cdef object _clipped(const double* x, const double* lo, const double* up, int n):
+    """x clipped into [lo, up], as a new vector; None if x is not finite."""
+    cdef int i
+    for i in range(n):
+        if not isfinite(x[i]):
+            return None
     out = _vector(n)
     cdef double* o = _data(out)
-    cdef int i
     for i in range(n):
         o[i] = x[i] if x[i] < up[i] else up[i]
         if o[i] < lo[i]:
