@@ -23,6 +23,11 @@ the tree, and the holding and task torques come from a small system in the conta
 :func:`contact_core`). It answers only where no rank decision is near; the QR-based Python code
 takes the others.
 
+For the ``qp`` controller, :func:`box_qp` solves a box-constrained QP by an active-set method and
+:func:`lexicographic_box` the controller's lexicographic problem at a new state (the working set of
+its ε-QP, then the exact optimum on it with the KKT test of ``wbc.control.active_set``); their
+source is ``_fused_box.pxi``, included at the end of this file.
+
 The pure-Python implementation (``TaskTerms._core`` and friends) spends most of a step in the
 per-call cost of ~20 NumPy/LAPACK calls on 3–37-sized matrices; the results agree to rounding
 (tests/test_fused.py).
