@@ -7,6 +7,53 @@
 # KKT test of ``wbc.control.active_set.ActiveSet`` (notation of ``wbc.control.qp``).
 # ------------------------------------------------------------------------------ box-constrained QP
 
+cdef inline double _dot4(const double* a, const double* b, int n) noexcept:
+    """Σ a_i b_i with four partial sums (the loop is otherwise bound by the latency of one
+    addition chain)."""
+    cdef double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0
+    cdef int i = 0
+    while i + 4 <= n:
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+        i += 4
+    while i < n:
+        s0 += a[i] * b[i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+cdef int _chol_rows(const double* A, double* L, int n) noexcept:
+    """L (lower, stored by rows: L[i n + p]) = Cholesky factor of the symmetric n × n A
+    (column-major, lower triangle read): every inner product runs along two rows, contiguous.
+    Returns 0, or 1 + the column where A is not numerically positive definite."""
+    cdef int i, j
+    cdef double s, d
+    for j in range(n):
+        s = A[j + j * n] - _dot4(L + j * n, L + j * n, j)
+        if not s > 0.0:
+            return j + 1
+        d = sqrt(s)
+        L[j * n + j] = d
+        for i in range(j + 1, n):
+            L[i * n + j] = (A[i + j * n] - _dot4(L + i * n, L + j * n, j)) / d
+    return 0
+
+
+cdef void _chol_rows_solve(const double* L, int n, double* x) noexcept:
+    """x ← (L Lᵀ)⁻¹ x for the row-stored factor of :func:`_chol_rows`."""
+    cdef int i, p
+    cdef double s
+    for i in range(n):
+        x[i] = (x[i] - _dot4(L + i * n, x, i)) / L[i * n + i]
+    for i in range(n - 1, -1, -1):
+        s = x[i] / L[i * n + i]
+        x[i] = s
+        for p in range(i):
+            x[p] -= L[i * n + p] * s
+
+
 cdef int _box_eqp(const double* H, const double* g, const double* lb, const double* ub,
                   const signed char* side, int n, double* z, double* work, int* free_idx) noexcept:
     """z ← argmin ½ zᵀ H z + gᵀ z with the held coordinates (side ±1) at their bound and the free
@@ -36,9 +83,9 @@ cdef int _box_eqp(const double* H, const double* g, const double* lb, const doub
         rhs[r] = s
         for c in range(r, nf):
             hff[c + r * nf] = H[free_idx[c] + i * n]
-    if _dense_cholesky(hff, nf, lf, nf) != 0:
+    if _chol_rows(hff, lf, nf) != 0:
         return 1
-    _cho_solve(lf, nf, rhs)
+    _chol_rows_solve(lf, nf, rhs)
     for r in range(nf):
         z[free_idx[r]] = rhs[r]
     return 0
@@ -46,12 +93,8 @@ cdef int _box_eqp(const double* H, const double* g, const double* lb, const doub
 
 cdef inline double _box_mu(const double* H, const double* g, const double* z, int n, int i) noexcept:
     """−(H z + g)_i: the multiplier of coordinate i held at a bound (≥ 0 at ub, ≤ 0 at lb)."""
-    cdef int j
-    cdef double s = g[i]
-    cdef const double* col = H + i * n  # (H symmetric: column i, contiguous)
-    for j in range(n):
-        s += col[j] * z[j]
-    return -s
+    # (H symmetric: column i, contiguous)
+    return -(g[i] + _dot4(H + i * n, z, n))
 
 
 cdef int _box_solve(const double* h, const double* gv, const double* lo, const double* up,
@@ -267,21 +310,22 @@ cdef void _lex_phi(_Lex* d) noexcept:
     cdef double* Ri = d.Ri
     if d.phi_ready:
         return
+    cdef double* inv = d.PHI  # (1 / diag(L_M) for a moment: Φ is written after L_M⁻¹)
+    for p in range(n):
+        inv[p] = 1.0 / LM[p + p * n]
     for j in range(n):  # column j of L_M⁻¹: forward substitution by columns of L_M (contiguous)
         for i in range(n):
             Ri[i + j * n] = 0.0
         Ri[j + j * n] = 1.0
         for p in range(j, n):
-            s = Ri[p + j * n] / LM[p + p * n]
+            s = Ri[p + j * n] * inv[p]
             Ri[p + j * n] = s
             if s != 0.0:
                 for i in range(p + 1, n):
                     Ri[i + j * n] -= LM[i + p * n] * s
     for j in range(n):
         for i in range(j, n):
-            s = 0.0
-            for p in range(i, n):
-                s += Ri[p + i * n] * Ri[p + j * n]
+            s = _dot4(Ri + i + i * n, Ri + i + j * n, n - i)  # rows ≥ i of columns i and j
             d.PHI[i + j * n] = s
             d.PHI[j + i * n] = s
     d.phi_ready = True
@@ -294,10 +338,10 @@ cdef void _lex_secondary_gradient(_Lex* d, const double* x, double* g) noexcept:
     cdef int n = d.n, i, j
     cdef double s
     _lex_phi(d)
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += d.PHI[i + j * n] * (x[j] - (d.T0[j] if d.T0 != NULL else 0.0))
+    for i in range(n):  # (Φ symmetric: column i)
+        s = _dot4(d.PHI + i * n, x, n)
+        if d.T0 != NULL:
+            s -= _dot4(d.PHI + i * n, d.T0, n)
         g[i] = s
 
 
@@ -522,9 +566,7 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
     weak = False
     for r in range(na):
         i = held[r]
-        s = d.gP[i]
-        for l in range(n):  # (Pᵀ P symmetric: column i)
-            s += d.HP[l + i * n] * x[l]
+        s = d.gP[i] + _dot4(d.HP + i * n, x, n)  # (Pᵀ P symmetric: column i)
         top = d.HP[i + i * n]
         top = sqrt(top) if top > 0.0 else 1.0
         s = s / top if sd[i] > 0 else -s / top
