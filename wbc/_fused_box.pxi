@@ -461,14 +461,14 @@ cdef int _lex_exact(_Lex* d, const signed char* sd, double* x) noexcept:
         for c in range(na):
             for r in range(c, na):
                 W[r + c * na] = NFA[held[r] + c * n]
-        if _dense_cholesky(W, na, LN, na) == 0:
+        if _chol_rows(W, LN, na) == 0:
             for r in range(na):
-                if not LN[r + r * na] * LN[r + r * na] >= 1e-8 * d.mdiag[held[r]]:
+                if not LN[r * na + r] * LN[r * na + r] >= 1e-8 * d.mdiag[held[r]]:
                     break
             else:
                 for r in range(na):
                     w[r] = x[held[r]] - d.gam[held[r]]
-                _cho_solve(LN, na, w)
+                _chol_rows_solve(LN, na, w)
                 top, bot = -INFINITY, INFINITY
                 for r in range(na):
                     s = w[r] if sd[held[r]] > 0 else -w[r]
