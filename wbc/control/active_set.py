@@ -178,13 +178,12 @@ class ActiveSet:
         self._P = self._phi = None
 
     # ---------------------------------------------------------------- the method
-    def run(self, side, max_steps: int, rounds: int = PDAS_ROUNDS):
+    def run(self, side, max_steps: int):
         """(Γ, side, rounds) at the verified optimum from the working set ``side``, or None when
-        the primal phase has not converged in ``max_steps`` steps (``max_steps=0``: None when the
-        first ``rounds`` primal–dual rounds have not settled)."""
+        the primal phase has not converged in ``max_steps`` steps."""
         lb, ub, lbt, ubt = self.lb, self.ub, self.lbt, self.ubt
-        pdas, rounds = rounds, 0
-        for _ in range(pdas):
+        rounds = 0
+        for _ in range(PDAS_ROUNDS):
             rounds += 1
             out = self.solve(side)
             if out is None:
@@ -198,8 +197,6 @@ class ActiveSet:
             side[down] = -1
             if wrong is not None:
                 side[a[wrong]] = 0
-        if max_steps <= 0:
-            return None
         # primal phase, from the last working set's optimum clipped into the limits (feasible)
         side[:] = 0
         side[x >= ub] = 1

@@ -657,7 +657,10 @@ class QPController(QPControllerBase):
 
         The first working set is the previous step's active set when there was one (limits tend
         to stay active from one control step to the next), else the limits the ideal torques
-        exceed.
+        exceed. Where the compiled core is built (and not ``exact_force``) the compiled solve
+        (:func:`~wbc.control.active_set.first_solve`) comes first: the previous active set only
+        for a nearby state, the ε-QP's working set where that is not the optimum, the Python
+        method from there only where the compiled KKT test does not verify the answer.
         """
         solves = 0
         try:
