@@ -23,6 +23,11 @@ the tree, and the holding and task torques come from a small system in the conta
 :func:`contact_core`). It answers only where no rank decision is near; the QR-based Python code
 takes the others.
 
+For the ``qp`` controller, :func:`box_qp` solves a box-constrained QP by an active-set method and
+:func:`lexicographic_box` the controller's lexicographic problem at a new state (the working set of
+its ε-QP, then the exact optimum on it with the KKT test of ``wbc.control.active_set``); their
+source is ``_fused_box.pxi``, included at the end of this file.
+
 The pure-Python implementation (``TaskTerms._core`` and friends) spends most of a step in the
 per-call cost of ~20 NumPy/LAPACK calls on 3–37-sized matrices; the results agree to rounding
 (tests/test_fused.py).
@@ -36,7 +41,7 @@ import numpy as np
 
 cimport numpy as cnp
 from cpython.mem cimport PyMem_Free, PyMem_Malloc
-from libc.math cimport fabs, isfinite, sqrt
+from libc.math cimport INFINITY, fabs, isfinite, sqrt
 from libc.string cimport memcpy
 
 cnp.import_array()
@@ -1625,3 +1630,9 @@ def contact_core(FusedCore fc not None, jacobian, jc, h, drift, dict cache not N
     cache["_cfused"] = cc
     cc.ready = True
     return 0
+
+
+
+# ------------------------------------------------------------------------------ the QP's first solve
+# the box-constrained QP of the ``qp`` controller and its lexicographic first solve
+include "_fused_box.pxi"

@@ -6,6 +6,12 @@ phase if they do not settle, every answer verified by the KKT conditions. For a 
 leaves the force reachable the optimum is the ideal torques plus the least acceleration-energy
 correction that keeps the force (one Cholesky factorisation of a small matrix); otherwise a
 least-squares solve of the primary on the free torques. See :class:`ActiveSet`.
+
+:func:`first_solve` is the compiled counterpart (:func:`wbc._fused.lexicographic_box`): the same
+exact solve and KKT test on the first working set, else on the working set of the ε-QP found by a
+compiled box-QP active-set method — for a new state the previous step's active set is no guess,
+and the primal phase's rounds in NumPy cost tens of µs each. Where its test does not verify the
+answer, :meth:`ActiveSet.run` finishes from that working set.
 """
 
 from __future__ import annotations
@@ -32,6 +38,10 @@ _GRAM_RCOND = 1e-2
 
 PDAS_ROUNDS = 3
 """Primal–dual rounds before the (monotone) primal active-set phase takes over."""
+
+BOX_QP_ROUNDS = 8
+"""Primal–dual rounds of the compiled ε-QP solve (:func:`first_solve`) before its primal
+phase takes over."""
 
 
 class TorqueLimits:
@@ -334,3 +344,68 @@ class ActiveSet:
         if wrong.any():
             return x, a, wrong, np.where(wrong, g2, -np.inf)
         return x, a, None, g2
+
+
+# ---------------------------------------------------------------------- the first solve of a state
+WARM_NEAR = 0.2
+"""The previous step's active set starts :func:`first_solve` when the ideal torques moved by at
+most this fraction of their largest magnitude since that step (a control loop's next state);
+otherwise the state is a new one, for which it is no guess, and the limits the ideal torques
+exceed start it."""
+
+EPS_QP_WEIGHT = 1e-8
+"""ε of the ε-QP whose working set starts the exact method at a new state, relative to the
+primary's scale: ε = weight · trace(Pᵀ P) / trace(Φ) (:func:`wbc._fused.lexicographic_box`)."""
+
+
+def first_solve(
+    pb, force, tau0, ideal, lim: TorqueLimits, previous=None, previous_ideal=None
+) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    """(Γ, working set, linear solves) of the compiled solve of the lexicographic problem
+    (:func:`wbc._fused.lexicographic_box`): Γ the verified optimum; or None with the working set
+    of the ε-QP for :meth:`ActiveSet.run` (the exact solve on it was not verified there: a rank
+    decision, or a limit to add or release); or (None, None, ·) when there is no compiled core,
+    X is rank deficient or Λ⁻¹ numerically singular, or the ε-QP did not converge.
+
+    The first working set is ``previous`` (the previous step's active set, not modified) when the
+    ideal torques moved by at most :data:`WARM_NEAR` of their largest magnitude since
+    ``previous_ideal`` (a control loop's next state), else the limits the ideal torques exceed; the
+    exact optimum on it is tried first, then on the working set of the ε-QP (primary Pᵀ P =
+    Y_a Λ Y_aᵀ plus ε times the acceleration-energy metric Φ), which is the lexicographic
+    problem's for a small ε, barring multipliers within O(ε) of zero. Both run in the compiled
+    core, where each round of :class:`ActiveSet` costs tens of µs in NumPy calls. The limits are
+    those of ``lim``.
+    """
+    if _fused is None or pb.damped:
+        return None, None, 0
+    t = pb.t
+    lc = t._lambda_inv_factor
+    lg = pb.gram_factor
+    if lc is None or lg is None:
+        return None, None, 0
+    side = np.empty(ideal.size, dtype=np.int8)
+    tau, solves, status = _fused.lexicographic_box(
+        np.asfortranarray(t._ya),
+        lc,
+        t.actuated_inertia_cholesky,
+        np.asfortranarray(t._jhat_t),
+        lg,
+        ideal,
+        force,
+        tau0,
+        lim.lower,
+        lim.upper,
+        lim.lbt,
+        lim.ubt,
+        side,
+        previous,
+        previous_ideal,
+        WARM_NEAR,
+        EPS_QP_WEIGHT,
+        pb.rc >= _GRAM_RCOND,
+        BOX_QP_ROUNDS,
+        3 * side.size + 10,
+    )
+    if status == 2:
+        return None, None, solves
+    return tau, side, solves

@@ -90,8 +90,13 @@ without it:
   N = L_M (I − E Eᵀ) L_Mᵀ the inertia of the force null space (E an orthonormal basis of the
   range of D) — one Cholesky factorisation of the small N_aa, whose solution is the multiplier of
   the held torques; otherwise a least-squares solve of the primary on the few free torques (see
-  :class:`~wbc.control.active_set.ActiveSet`). Only if this fails is the backend called (its answer
-  is then polished).
+  :class:`~wbc.control.active_set.ActiveSet`). Where the compiled core is built (not with
+  ``exact_force``) this runs in it first (:func:`~wbc.control.active_set.first_solve`): the exact
+  optimum on the first working set, else on the working set of the ε-QP found by a compiled
+  box-QP active-set method — for a new state, unrelated to the previous step, the previous active
+  set is no guess, and this costs a few µs where the Python rounds cost tens each; the Python
+  method finishes from that working set when the compiled KKT test does not verify it. Only if
+  this fails is the backend called (its answer is then polished).
 
 For the backend the QP is Jacobi-scaled (Γ = c · d ∘ z with d_i = H_ii^{-1/2} and c the magnitude
 of the warm start), so that every backend sees a unit-diagonal Hessian, O(1) variables and
@@ -134,7 +139,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import LinAlgError
 
 from wbc.control import solution as _st
-from wbc.control.active_set import ActiveSet, TorqueLimits
+from wbc.control.active_set import ActiveSet, TorqueLimits, first_solve
 from wbc.control.contact_qp import ContactQP, ContactQPController  # noqa: F401  (re-exported)
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
@@ -519,6 +524,7 @@ class FreeQP(QPController, kind="free"):
             ta = tau.take(active)
             side[active] = np.where(upper.take(active) - ta <= ta - lower.take(active), 1, -1)
             self._side = side if active.size else None
+            self._side_ideal = ideal
         else:
             tau = scale_into(ideal, lower, upper)
             fallback = True
@@ -617,14 +623,8 @@ class FreeQP(QPController, kind="free"):
         self._as = None
         return tau
 
-    def _active_set(self, pb, force, tau0, ideal, lim):
-        """(Γ, rounds) from the warm-started active-set method
-        (:class:`~wbc.control.active_set.ActiveSet`), or None.
-
-        The first working set is the previous step's active set when there was one (limits tend
-        to stay active from one control step to the next), else the limits the ideal torques
-        exceed.
-        """
+    def _first_working_set(self, ideal, lim) -> np.ndarray:
+        """The previous step's active set (a copy), else the limits the ideal torques exceed."""
         side = self._side
         if side is None:
             side = np.zeros(ideal.size, dtype=np.int8)
@@ -635,15 +635,46 @@ class FreeQP(QPController, kind="free"):
             if not lim.finite:  # a torque cannot be held at an infinite limit
                 side[(side > 0) & (lim.upper == np.inf)] = 0
                 side[(side < 0) & (lim.lower == -np.inf)] = 0
+        return side
+
+    def _active_set(self, pb, force, tau0, ideal, lim):
+        """(Γ, rounds) from the warm-started active-set method
+        (:class:`~wbc.control.active_set.ActiveSet`), or None.
+
+        The first working set is the previous step's active set when there was one (limits tend
+        to stay active from one control step to the next), else the limits the ideal torques
+        exceed. Where the compiled core is built (and not ``exact_force``) the compiled solve
+        (:func:`~wbc.control.active_set.first_solve`) comes first: the previous active set only
+        for a nearby state, the ε-QP's working set where that is not the optimum, the Python
+        method from there only where the compiled KKT test does not verify the answer.
+        """
+        solves = 0
         try:
-            solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
-            out = solver.run(side, 3 * side.size + 10)
+            if self.exact_force or not pb.t.robot.uses_compiled_core:
+                side = self._first_working_set(ideal, lim)
+                solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
+                out = solver.run(side, 3 * side.size + 10)
+            else:
+                # compiled: the exact optimum on the first working set — the previous step's
+                # active set if the state is nearby (one solve in most closed-loop steps), else
+                # the limits the ideal torques exceed — then from the ε-QP's working set
+                prev = getattr(self, "_side_ideal", None) if self._side is not None else None
+                tau, found, solves = first_solve(pb, force, tau0, ideal, lim, self._side, prev)
+                if tau is not None:
+                    out = (tau, found, 0)
+                else:  # the exact method from the ε-QP's working set (else the first one)
+                    if found is None:
+                        found = self._first_working_set(ideal, lim)
+                    solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
+                    out = solver.run(found, 3 * found.size + 10)
         except (LinAlgError, ValueError):
             out = None
         if out is None:
             return None
         tau, side, rounds = out
+        rounds += solves
         self._side = side
+        self._side_ideal = ideal
         return tau, rounds
 
     def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual):
