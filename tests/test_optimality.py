@@ -188,3 +188,19 @@ def test_contact_qp_invalid_input_is_not_checkable(standing):
     check = sol.check()
     assert sol.status == "invalid_input" and not check.optimal and np.isnan(check.primal_residual)
     assert "not finite" in check.reason
+
+
+def test_a_torque_at_a_zero_limit_is_checked_optimal():
+    """τ = 0 at an upper limit of 0 with the force asking for more: the optimum, and the check says
+    so (a rounding-level multiplier of the far lower limit made the relative gap 1 before)."""
+    robot = wbc.load_robot("two_mass")
+    task = wbc.Task(robot.model.frames[-1].name)
+    q = robot.random_configuration(np.random.default_rng(0))
+    k = robot.num_actuated
+    ctrl = wbc.QPController(robot, task, (np.full(k, -1.0), np.zeros(k)))
+    sol = ctrl.solve(q, None, np.full(task.dim, 5.0))
+    assert np.array_equal(sol.tau, np.zeros(k)) and sol.success
+    assert sol.check().optimal, sol.check()
+    # and a wrong answer at the same place is still caught: the lower limit instead
+    sol.tau = np.full(k, -1.0)
+    assert not sol.check().optimal

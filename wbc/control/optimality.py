@@ -238,7 +238,10 @@ def _fit(grad, scale, free, beta_free, rows: _Rows, xhx: float, gx: float, xmax:
         res = res + free @ nu
         bz += float(beta_free @ nu) * s
     dual = float(np.abs(res).max(initial=0.0))
-    gap = abs(xhx + gx + bz) / max(abs(xhx), abs(gx), abs(bz), s * xmax, _TINY)
+    # (the bounds' scale in the denominator too: at x = 0 on a zero limit every other term is 0
+    # and a rounding-level multiplier of a far bound would otherwise make the gap 1)
+    bmax = float(np.abs(rows.beta).max(initial=0.0)) if n else 0.0
+    gap = abs(xhx + gx + bz) / max(abs(xhx), abs(gx), abs(bz), s * max(xmax, bmax), _TINY)
     return dual, gap, z
 
 
