@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wbc.control import contact_daqp
 from wbc.control import solution as _st
 from wbc.control.contact_mappings import force_torques
 from wbc.control.contact_polish import polish_working_set, row_key, violated_rows
@@ -67,7 +68,7 @@ from wbc.control.contact_qp_problem import (
     contact_qp_matrices,
     scaled_contact_qp,
 )
-from wbc.control.optimality import LazyProblem, UnstatedProblem
+from wbc.control.optimality import DEFAULT_TOL, LazyProblem, UnstatedProblem
 from wbc.control.qp_backends import (
     BIG,
     NATIVE_SOLVER,
@@ -117,8 +118,14 @@ SKIPPED = "skipped"
 """``Solution.solver_status`` when the contact ideal torques satisfy every constraint."""
 
 ACTIVE_SET = "active_set"
-"""``Solution.solver_status`` when the warm-started active-set method alone found the verified
-optimum (ProxSuite not run)."""
+"""``Solution.solver_status`` when the warm-started active-set method alone (DAQP's dual active
+set when installed, else the primal rounds of the polish) found the verified optimum (ProxSuite not
+run)."""
+
+SHORTCUT_ROUNDS = 12
+"""Most primal active-set rounds of the shortcut without DAQP (each one KKT solve): from a working
+set close to the optimum's (the previous control step's) it settles in a few; from a wrong one a
+cold ProxSuite solve and its polish are cheaper than many more rounds."""
 
 HOLD_FLAG = 1e-6
 """``holding_residual`` above this fraction of the acceleration at zero torque is said in
@@ -126,7 +133,10 @@ HOLD_FLAG = 1e-6
 
 _NO_ACCELERATION: Any = object()  # (_finish: "compute q̈ from the terms"; None: not finite)
 
-PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
+PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 1000, "max_iter_in": 100}
+"""ProxSuite's settings on the scaled (Q1): the caps bound a solve (its default of 1500 inner
+iterations per outer one let a single hostile input run for seconds); a solve that reaches them is
+a flagged ``max_iter`` fallback."""
 
 _RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 200, "max_iter_in": 50}
 """Settings of the second, stricter solve when ProxSuite first reports a problem infeasible: its
@@ -429,32 +439,9 @@ class ContactQP(QPController, kind="contacts"):
             )
         mats = self._matrices(ct, force, ideal, *limits)
         if self.polish and self.shortcut and not damped:
-            # the active-set refinement alone, from the previous step's working set (or the rows
-            # the ideal torques violate): the exact optimum when its KKT conditions hold
-            t_as = time.perf_counter()
-            key = row_key(mats)
-            prev = self._work[1] if self._work is not None and self._work[0] == key else None
-            start_from = "the previous step's active set"
-            if prev is None:
-                prev = violated_rows(mats, ideal)
-                start_from = "the rows the ideal torques violate"
-            out = polish_working_set(mats, ideal, np.zeros(0), mats.G.shape[0], initial=prev)
-            if out is not None:
-                self._work = (key, out[1])
-                return self._finish(
-                    start,
-                    ct,
-                    out[0],
-                    force_in,
-                    status=_st.SOLVED,
-                    solver_status=ACTIVE_SET,
-                    iterations=out[2],
-                    solve_time=time.perf_counter() - t_as,
-                    polished=True,
-                    message="exact optimum of the active-set method warm-started "
-                    f"with {start_from}, KKT verified (ProxSuite not run)",
-                    _problem=mats,
-                )
+            found = self._active_set(start, ct, mats, ideal, force_in)
+            if found is not None:
+                return found
         tau, status, solver_status, iters, elapsed, polished, message, raw = self._run(mats, ideal)
         if status != _st.SOLVED:
             tau = self._fallback_torques(ct, ideal, lower, upper)
@@ -488,6 +475,71 @@ class ContactQP(QPController, kind="contacts"):
             polished=polished,
             message=message,
             raw=raw,
+            _problem=mats,
+        )
+
+    # ------------------------------------------------------------------ the active-set methods
+    def _active_set(self, start, ct, mats: ContactQPMatrices, ideal, force_in) -> Solution | None:
+        """The shortcut (module doc, "Solver"): DAQP's dual active set when installed, else the
+        primal active-set rounds capped at :data:`SHORTCUT_ROUNDS`, both warm-started with the
+        previous step's working set (or the rows the ideal torques violate), the answer kept when
+        the KKT conditions hold on its working set. A :class:`Solution` (solved, or infeasible as
+        DAQP proves it) or None (the backend is run)."""
+        t_as = time.perf_counter()
+        key = row_key(mats)
+        prev = self._work[1] if self._work is not None and self._work[0] == key else None
+        start_from = "the previous step's active set"
+        if prev is None:
+            prev = violated_rows(mats, ideal)
+            start_from = "the rows the ideal torques violate"
+        n_in = mats.G.shape[0]
+        out = None
+        if contact_daqp.available():
+            sqp = scaled_contact_qp(mats, ideal)
+            res = contact_daqp.solve_scaled(mats, sqp, prev)
+            if res is not None and res.flag not in (contact_daqp.DAQP_SOLVED, contact_daqp.DAQP_INFEASIBLE):
+                res = contact_daqp.solve_scaled(mats, sqp, None)  # a cold start
+            if res is not None and res.flag == contact_daqp.DAQP_INFEASIBLE:
+                self._work = None
+                return self._finish(
+                    start,
+                    ct,
+                    self._fallback_torques(ct, ideal, mats.lower, mats.upper),
+                    force_in,
+                    status=_st.INFEASIBLE,
+                    solver_status=res.name,
+                    iterations=res.iterations,
+                    solve_time=time.perf_counter() - t_as,
+                    fallback=True,
+                    message="infeasible (DAQP's dual active set): the contact cones and the torque "
+                    "limits cannot hold together (the robot would slip, tip or fall); fallback "
+                    "torques (module doc)",
+                    _problem=mats,
+                )
+            if res is not None and res.flag == contact_daqp.DAQP_SOLVED:
+                out = polish_working_set(mats, res.tau, np.zeros(0), n_in, initial=res.work)
+                if out is not None:
+                    out = (out[0], out[1], res.iterations + out[2])
+                    start_from += " (DAQP's dual active set)"
+                else:
+                    return None  # DAQP's optimum not verified: the backend decides
+        if out is None:
+            out = polish_working_set(mats, ideal, np.zeros(0), n_in, SHORTCUT_ROUNDS, initial=prev)
+        if out is None:
+            return None
+        self._work = (key, out[1])
+        return self._finish(
+            start,
+            ct,
+            out[0],
+            force_in,
+            status=_st.SOLVED,
+            solver_status=ACTIVE_SET,
+            iterations=out[2],
+            solve_time=time.perf_counter() - t_as,
+            polished=True,
+            message=f"exact optimum of the active-set method warm-started with {start_from}, KKT "
+            "verified (ProxSuite not run)",
             _problem=mats,
         )
 
@@ -531,6 +583,23 @@ class ContactQP(QPController, kind="contacts"):
                 f"{backend}'s answer (not polished: no verified active set); largest "
                 f"constraint violation {worst:.3g} N"
             )
+            if self.polish:
+                # the polish asked for an exact optimum and found none: the backend's answer is
+                # returned only when it passes the KKT check of (Q1), else the step is flagged
+                kkt = mats.check(tau, DEFAULT_TOL)
+                if not kkt.optimal:
+                    return (
+                        None,
+                        _st.SOLVER_ERROR,
+                        name,
+                        iters,
+                        elapsed,
+                        False,
+                        f"{backend}'s answer is not a verified optimum (no working set of the polish "
+                        f"satisfies the KKT conditions; {kkt.reason}: primal {kkt.primal_residual:.2g}, "
+                        f"dual {kkt.dual_residual:.2g}, gap {kkt.duality_gap:.2g})",
+                        raw,
+                    )
         return tau, status, name, iters, elapsed, polished, message, raw
 
     def _run_proxsuite(self, mats: ContactQPMatrices, sqp):
