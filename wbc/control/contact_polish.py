@@ -3,8 +3,8 @@
 Every constraint of (Q1) (:mod:`wbc.control.contact_qp_problem`) is written aᵢᵀ Γ ≤ βᵢ: the cone
 rows G Γ ≤ u, then Γ ≤ upper and −Γ ≤ −lower for the finite limits. :func:`polish_working_set` refines a
 working set (ProxSuite's active set, or the previous control step's) by primal active-set rounds,
-each one equality-constrained KKT solve (:func:`working_set_kkt`: the Schur complement of H, or a
-least-squares solve of the full KKT system when the rows are dependent), until the KKT conditions
+each one equality-constrained KKT solve (:func:`working_set_kkt`: the Schur complement of H, on
+the independent rows by a pivoted QR when the rows are dependent), until the KKT conditions
 of the convex QP hold: then Γ is its exact optimum. :func:`row_key` and :func:`violated_rows` let
 the controller reuse a working set from one step to the next.
 """
@@ -12,6 +12,7 @@ the controller reuse a working set from one step to the next.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from wbc.control.contact_qp_problem import FEASIBILITY_TOL, ContactQPMatrices
 from wbc.util import linalg
@@ -127,8 +128,10 @@ def violated_rows(mats: ContactQPMatrices, tau) -> set:
 def working_set_kkt(H, g, lh, x_free, A, b) -> tuple[np.ndarray, np.ndarray]:
     """(x, μ) of min ½ xᵀHx + gᵀx s.t. A x = b: by the Schur complement S = A H⁻¹ Aᵀ = YᵀY
     (Y = L_H⁻¹ Aᵀ) when S is well conditioned — S μ = A x_free − b, x = x_free − L_H⁻ᵀ Y μ, plus one
-    step of iterative refinement —, else (dependent rows, or ``lh`` None) the least-squares solution
-    of the full KKT system (minimum-norm μ)."""
+    step of iterative refinement —, else (dependent rows) on the independent rows alone, chosen by a
+    QR factorisation of Y with column pivoting (Y Π = Q R; the rows whose |R_jj| exceed
+    :data:`DEPENDENT_ROWS` of |R_00|), μ = 0 on the others (:func:`_independent_rows_kkt`); when
+    ``lh`` is None (H not positive definite) the least-squares solution of the full KKT system."""
     if lh is not None:
         y = linalg.tri_solve(lh, A.T, lower=True)
         try:
@@ -145,6 +148,7 @@ def working_set_kkt(H, g, lh, x_free, A, b) -> tuple[np.ndarray, np.ndarray]:
                 return x, mult + dmult
         except linalg.NotPositiveDefinite:
             pass
+        return _independent_rows_kkt(H, g, lh, x_free, A, b, y)
     k, na = g.size, b.size
     kkt = np.zeros((k + na, k + na))
     kkt[:k, :k] = H
@@ -152,3 +156,50 @@ def working_set_kkt(H, g, lh, x_free, A, b) -> tuple[np.ndarray, np.ndarray]:
     kkt[k:, :k] = A
     sol, *_ = np.linalg.lstsq(kkt, np.concatenate((-g, b)), rcond=1e-14)
     return sol[:k], sol[k:]
+
+
+DEPENDENT_ROWS = 1e-7
+"""A working row is dependent on the others when its pivoted-QR diagonal |R_jj| of Y = L_H⁻¹ Aᵀ is
+at most this fraction of the largest (Y's columns are the rows in the metric of H)."""
+
+
+def _independent_rows_kkt(H, g, lh, x_free, A, b, y) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`working_set_kkt` on the independent rows of A (Y = L_H⁻¹ Aᵀ given): Y Π = Q R by
+    LAPACK's dgeqp3, r the rows with |R_jj| > DEPENDENT_ROWS · |R_00|, S_r = R_rᵀ R_r. Dependent
+    rows get μ = 0; x satisfies them when b is consistent (the polish checks it)."""
+    na = b.size
+    qr, jpvt, _, _, info = _geqp3(y)
+    mult = np.zeros(na)
+    if info != 0:
+        return np.full_like(x_free, np.nan), mult
+    diag = np.abs(np.diagonal(qr))
+    if diag.size == 0 or not diag[0] > 0.0:
+        return x_free.copy(), mult
+    r = int(np.count_nonzero(diag > DEPENDENT_ROWS * diag[0]))
+    keep = jpvt[:r] - 1
+    rr = np.triu(qr[:r, :r])
+    yk, ak, bk = y[:, keep], A[keep], b[keep]
+    try:
+        mk = _rtr_solve(rr, ak @ x_free - bk)
+        x = x_free - linalg.tri_solve(lh, yk @ mk, lower=True, trans=True)
+        # one step of iterative refinement on the KKT residual of the kept rows
+        r1 = -g - H @ x - ak.T @ mk
+        r2 = bk - ak @ x
+        dfree = linalg.cho_solve(lh, r1)
+        dm = _rtr_solve(rr, ak @ dfree - r2)
+        x = x + dfree - linalg.tri_solve(lh, yk @ dm, lower=True, trans=True)
+    except linalg.NotPositiveDefinite:
+        return np.full_like(x_free, np.nan), mult
+    mult[keep] = mk + dm
+    return x, mult
+
+
+def _rtr_solve(rr, rhs):
+    """(RᵀR)⁻¹ rhs for an upper-triangular R."""
+    return linalg.tri_solve(rr, linalg.tri_solve(rr, rhs, lower=False, trans=True), lower=False)
+
+
+def _geqp3(a):
+    """LAPACK dgeqp3 (QR with column pivoting) of a copy of ``a``: (QR factors, 1-based pivots,
+    τ, work, info)."""
+    return lapack.dgeqp3(np.array(a, dtype=float, order="F"))
