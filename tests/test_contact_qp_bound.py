@@ -21,7 +21,7 @@ import wbc
 from wbc.bench import fuzz
 from wbc.control import contact_daqp
 from wbc.control.contact_mappings import contact_ideal_torques
-from wbc.control.contact_qp import SHORTCUT_ROUNDS
+from wbc.control.contact_qp import COLD_ROUNDS, SHORTCUT_ROUNDS
 from wbc.dynamics.contact_terms import compute_contact_terms
 from wbc.model.contacts import Contact
 from wbc.model.random_robots import random_robot
@@ -145,8 +145,9 @@ def test_random_robots_a_sequence_of_steps_is_exact_or_flagged(hidden, seed, n, 
             assert_exact_or_flagged(sol, mats, ct, qp, ideal=ideal)
             if not hidden:
                 assert sol.solver_status in BOUNDED or sol.solver_status.startswith("DAQP")
-            elif sol.solver_status == "active_set":
-                assert sol.iterations <= SHORTCUT_ROUNDS
+            elif sol.solver_status == "active_set":  # the primal rounds, capped
+                cap = SHORTCUT_ROUNDS if "previous step's" in sol.message else COLD_ROUNDS
+                assert sol.iterations <= cap
             solved += sol.solver_status != "skipped"
         assume(solved > 0)
 

@@ -123,9 +123,13 @@ set when installed, else the primal rounds of the polish) found the verified opt
 run)."""
 
 SHORTCUT_ROUNDS = 12
-"""Most primal active-set rounds of the shortcut without DAQP (each one KKT solve): from a working
-set close to the optimum's (the previous control step's) it settles in a few; from a wrong one a
-cold ProxSuite solve and its polish are cheaper than many more rounds."""
+"""Most primal active-set rounds of the shortcut without DAQP from the previous step's working set
+(each round one KKT solve): in a control loop that set is close to the optimum's and a few rounds
+settle it; when they do not, the set was a wrong guess and ProxSuite and its polish are cheaper."""
+
+COLD_ROUNDS = 30
+"""Most primal active-set rounds of the shortcut without DAQP from the rows the ideal torques
+violate (no previous working set)."""
 
 HOLD_FLAG = 1e-6
 """``holding_residual`` above this fraction of the acceleration at zero torque is said in
@@ -481,14 +485,16 @@ class ContactQP(QPController, kind="contacts"):
     # ------------------------------------------------------------------ the active-set methods
     def _active_set(self, start, ct, mats: ContactQPMatrices, ideal, force_in) -> Solution | None:
         """The shortcut (module doc, "Solver"): DAQP's dual active set when installed, else the
-        primal active-set rounds capped at :data:`SHORTCUT_ROUNDS`, both warm-started with the
-        previous step's working set (or the rows the ideal torques violate), the answer kept when
-        the KKT conditions hold on its working set. A :class:`Solution` (solved, or infeasible as
-        DAQP proves it) or None (the backend is run)."""
+        primal active-set rounds (at most :data:`SHORTCUT_ROUNDS`, or :data:`COLD_ROUNDS` without a
+        previous working set), both warm-started with the previous step's working set (or the rows
+        the ideal torques violate), the answer kept when the KKT conditions hold on its working
+        set. A :class:`Solution` (solved, or infeasible as DAQP proves it) or None (the backend is
+        run)."""
         t_as = time.perf_counter()
         key = row_key(mats)
         prev = self._work[1] if self._work is not None and self._work[0] == key else None
         start_from = "the previous step's active set"
+        warm = prev is not None
         if prev is None:
             prev = violated_rows(mats, ideal)
             start_from = "the rows the ideal torques violate"
@@ -524,7 +530,8 @@ class ContactQP(QPController, kind="contacts"):
                 else:
                     return None  # DAQP's optimum not verified: the backend decides
         if out is None:
-            out = polish_working_set(mats, ideal, np.zeros(0), n_in, SHORTCUT_ROUNDS, initial=prev)
+            rounds = SHORTCUT_ROUNDS if warm else COLD_ROUNDS
+            out = polish_working_set(mats, ideal, np.zeros(0), n_in, rounds, initial=prev)
         if out is None:
             return None
         self._work = (key, out[1])
