@@ -20,6 +20,10 @@ rows DAQP ended with active, in that numbering: the controller solves the equali
 QP of that working set again (:func:`~wbc.control.contact_polish.polish_working_set`) and keeps
 the answer only when its KKT conditions hold.
 
+When DAQP does not settle on (Q1) (it can cycle on degenerate, infeasible constraints with this
+H), ``feasibility=True`` decides whether the constraints can hold at all by the same method on the
+best-conditioned QP with those constraints (H = I).
+
 DAQP is optional: :func:`available` says whether it can be imported (once); without it the
 controller uses its own primal active-set rounds and ProxSuite.
 """
@@ -93,9 +97,17 @@ class DaqpResult:
         return FLAG_NAMES.get(self.flag, f"DAQP_EXITFLAG_{self.flag}")
 
 
-def solve_scaled(mats: ContactQPMatrices, sqp: ScaledContactQP, initial=None) -> DaqpResult | None:
+def solve_scaled(
+    mats: ContactQPMatrices, sqp: ScaledContactQP, initial=None, *, feasibility: bool = False
+) -> DaqpResult | None:
     """DAQP on the scaled (Q1) (module doc), warm-started with the row set ``initial`` (None: no
-    working set); None when DAQP is not installed or raises."""
+    working set); None when DAQP is not installed or raises.
+
+    ``feasibility``: the constraints of (Q1) alone, as min ½ ‖z − z₀‖² under them (z₀ the warm
+    start): the projection of the clipped ideal torques onto the feasible set. Its Hessian is the
+    identity, so the dual active set cannot cycle on the ill-conditioning of H (eigenvalues ~ε of
+    the largest); it decides feasibility when DAQP does not settle on (Q1) itself (its answer is
+    not the optimum of (Q1))."""
     daqp = _daqp()
     if daqp is None:
         return None
@@ -125,9 +137,11 @@ def solve_scaled(mats: ContactQPMatrices, sqp: ScaledContactQP, initial=None) ->
                 sense[j] = 0 if sense[j] & _ACTIVE else _ACTIVE | _LOWER
     t0 = time.perf_counter()
     try:
-        z, _, flag, info = daqp.solve(
-            np.ascontiguousarray(sqp.H), sqp.g, A, upper, lower, sense, iter_limit=ITER_LIMIT
-        )
+        if feasibility:
+            hess, grad = np.eye(k), -sqp.z0
+        else:
+            hess, grad = np.ascontiguousarray(sqp.H), sqp.g
+        z, _, flag, info = daqp.solve(hess, grad, A, upper, lower, sense, iter_limit=ITER_LIMIT)
     except (ValueError, RuntimeError, ArithmeticError, TypeError):
         return None
     seconds = time.perf_counter() - t0

@@ -10,22 +10,33 @@ the result and the fallbacks.
 
 Solver
 ------
-First (``shortcut=True``, with ``polish``) the active-set method of
-:func:`~wbc.control.contact_polish.polish_working_set` alone, warm-started with the previous
-step's working set (or the rows the ideal torques violate): the constraints that bind tend to stay
-the same from one control step to the next, so one or two KKT solves usually settle it. Its
-answer is accepted only when the KKT conditions hold (then ``solver_status="active_set"``,
-``iterations`` = its rounds); else ProxSuite is run:
+First (``shortcut=True``, with ``polish``) an active-set method alone, warm-started with the
+previous step's working set (or the rows the ideal torques violate): the constraints that bind tend
+to stay the same from one control step to the next. When DAQP is installed
+(:mod:`wbc.control.contact_daqp`, the ``[solvers]`` extra) it is DAQP's dual active set on the
+scaled problem below, that working set marked active — from the previous step's it settles in a
+few iterations, from a wrong guess it still ends at the exact optimum or with a proof that the
+problem is infeasible, in at most :data:`~wbc.control.contact_daqp.ITER_LIMIT` iterations of
+O(k²); its working set is then solved again exactly (the polish below) and kept only when the KKT
+conditions hold. Without DAQP it is the primal rounds of
+:func:`~wbc.control.contact_polish.polish_working_set` alone, at most :data:`SHORTCUT_ROUNDS`
+from the previous step's working set (:data:`COLD_ROUNDS` from the violated rows). Its answer is
+accepted only when the KKT conditions hold (then ``solver_status="active_set"``, ``iterations`` =
+its rounds and iterations; DAQP's infeasibility proof gives ``status="infeasible"``,
+``solver_status="DAQP_INFEASIBLE"`` and the fallback torques); else ProxSuite is run:
 one persistent ProxSuite dense QP (``proxsuite.proxqp.dense.QP(k, 0, n_cone, box_constraints=True)``),
 ``init`` once and ``update`` at every later step, warm-started (``InitialGuess.WARM_START``,
 ``solve(x0, None, None)``) with the contact ideal torques clipped into the box. The problem is
 Jacobi-scaled (Γ = c · d ∘ z, d_i = H_ii^{-1/2}, c the magnitude of the warm start; cone rows then
 normalised to unit norm) so that ProxSuite sees a unit-diagonal Hessian and O(1) variables; its
-tolerance is ``eps_abs=1e-9`` on that scaled problem. The answer is then polished: the equality-
-constrained QP on the active set read off ProxSuite's multipliers is solved exactly (one KKT
-system), rows with a wrong-sign multiplier dropped and violated rows added until the KKT conditions
-hold (primal and dual feasible, stationary; ``Solution.polished``); else ProxSuite's answer
-is kept.
+tolerance is ``eps_abs=1e-9`` on that scaled problem, its iterations capped
+(:data:`PROXSUITE_DEFAULTS`). The answer is then polished: the equality-constrained QP on the
+active set read off ProxSuite's multipliers is solved exactly (one KKT system), rows with a
+wrong-sign multiplier dropped and violated rows added until the KKT conditions hold (primal and
+dual feasible, stationary; ``Solution.polished``). When no working set passes, ProxSuite's answer
+is returned only if it passes the KKT check of (Q1) (:mod:`wbc.control.optimality`, tolerance
+1e-6 relative); else the step is a flagged ``solver_error`` fallback: with ``polish`` the
+controller never reports an unverified answer as solved.
 
 Every :class:`~wbc.control.solution.Solution` keeps the step's problem (Q1):
 ``sol.check()`` / ``sol.is_optimal(tol)`` verify its KKT conditions from that data alone
@@ -48,7 +59,6 @@ says by how much. Redundant contacts, or a task direction the contacts hold stil
 from __future__ import annotations
 
 import time
-import warnings
 from functools import partial
 from typing import Any
 
@@ -57,6 +67,7 @@ from numpy.typing import ArrayLike
 
 from wbc.control import contact_daqp
 from wbc.control import solution as _st
+from wbc.control.contact_backends import run_proxsuite, run_qpsolvers
 from wbc.control.contact_mappings import force_torques
 from wbc.control.contact_polish import polish_working_set, row_key, violated_rows
 from wbc.control.contact_qp_problem import (
@@ -70,13 +81,10 @@ from wbc.control.contact_qp_problem import (
 )
 from wbc.control.optimality import DEFAULT_TOL, LazyProblem, UnstatedProblem
 from wbc.control.qp_backends import (
-    BIG,
     NATIVE_SOLVER,
     QPSOLVERS_DEFAULTS,
     import_proxsuite,
     import_qpsolvers,
-    proxsuite_status,
-    qpsolvers_status,
 )
 from wbc.control.qp_common import (
     as_vector,
@@ -142,12 +150,6 @@ PROXSUITE_DEFAULTS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter
 iterations per outer one let a single hostile input run for seconds); a solve that reaches them is
 a flagged ``max_iter`` fallback."""
 
-_RECHECK: dict[str, Any] = {"eps_primal_inf": 1e-10, "max_iter": 200, "max_iter_in": 50}
-"""Settings of the second, stricter solve when ProxSuite first reports a problem infeasible: its
-default infeasibility test (eps_primal_inf = 1e-4 on the scaled problem) can be fooled by a thin
-feasible set (seen on 1 of 195 random cases, where DAQP found a feasible optimum). The caps bound
-its time (an uncapped recheck of one hostile input ran 2.5 million inner iterations, 38 s)."""
-
 
 class ContactQP(QPController, kind="contacts"):
     """The torque-limited QP with contact forces, friction cones and CoP limits (module doc), behind
@@ -175,13 +177,15 @@ class ContactQP(QPController, kind="contacts"):
         damping: damping of the ideal torques (warm start/fallback) when X_c is rank deficient.
         rcond: rank threshold of X_c.
         polish: refine the backend's answer on its active set (default True).
-        shortcut: with ``polish``, try the active-set method alone first, warm-started with the
-            previous step's working set (default True); the backend runs only when it does not
-            settle on a verified optimum. ``False``: the backend at every step where something binds.
+        shortcut: with ``polish``, try the active-set method alone first (DAQP's dual active set
+            when installed, else the capped primal rounds), warm-started with the previous step's
+            working set (default True); the backend runs only when it does not settle on a
+            verified optimum (or a proof of infeasibility). ``False``: the backend at every step
+            where something binds.
         exact_force: not available with contacts (the force error is a cost of (Q1)); True raises.
         **solver_settings: backend settings (on the scaled problem): ProxSuite ``QP.settings``
             attributes, e.g. ``eps_abs=1e-10, max_iter=200`` (defaults eps_abs=1e-9, eps_rel=0,
-            max_iter=10000), or the ``qpsolvers`` backend's keyword arguments.
+            max_iter=1000, max_iter_in=100), or the ``qpsolvers`` backend's keyword arguments.
 
     Raises:
         SolverError: the backend is not installed (the message gives the ``pip install``).
@@ -503,8 +507,15 @@ class ContactQP(QPController, kind="contacts"):
         if contact_daqp.available():
             sqp = scaled_contact_qp(mats, ideal)
             res = contact_daqp.solve_scaled(mats, sqp, prev)
-            if res is not None and res.flag not in (contact_daqp.DAQP_SOLVED, contact_daqp.DAQP_INFEASIBLE):
-                res = contact_daqp.solve_scaled(mats, sqp, None)  # a cold start
+            settled = (contact_daqp.DAQP_SOLVED, contact_daqp.DAQP_INFEASIBLE)
+            if res is not None and res.flag not in settled:
+                # not settled (DAQP can cycle on degenerate constraints with this H): can they hold
+                # at all — the same method with H = I —, and if so a cold start on (Q1)
+                feasible = contact_daqp.solve_scaled(mats, sqp, None, feasibility=True)
+                if feasible is not None and feasible.flag == contact_daqp.DAQP_INFEASIBLE:
+                    res = feasible
+                else:
+                    res = contact_daqp.solve_scaled(mats, sqp, None)
             if res is not None and res.flag == contact_daqp.DAQP_INFEASIBLE:
                 self._work = None
                 return self._finish(
@@ -557,9 +568,9 @@ class ContactQP(QPController, kind="contacts"):
         backend did not solve it."""
         sqp = scaled_contact_qp(mats, ideal)
         if self._qpsolvers is None:
-            out = self._run_proxsuite(mats, sqp)
+            out = run_proxsuite(self, mats, sqp)
         else:
-            out = self._run_qpsolvers(mats, sqp)
+            out = run_qpsolvers(self, mats, sqp)
         z, duals, status, name, iters, elapsed, message, raw = out
         if status != _st.SOLVED:
             return None, status, name, iters, elapsed, False, message, raw
@@ -608,119 +619,6 @@ class ContactQP(QPController, kind="contacts"):
                         raw,
                     )
         return tau, status, name, iters, elapsed, polished, message, raw
-
-    def _run_proxsuite(self, mats: ContactQPMatrices, sqp):
-        """ProxSuite on the scaled (Q1): (z, duals, status, name, iterations, s, message, results)."""
-        proxqp = self._proxqp
-        k, n_in = mats.g.size, mats.G.shape[0]
-        Hs, gs, Gs, ls, us, lb, ub, x0 = sqp.H, sqp.g, sqp.G, sqp.lower_g, sqp.upper_g, sqp.lb, sqp.ub, sqp.z0
-        qp = self._qp
-        try:
-            if not self.warm_start or qp is None or qp.model.dim != k or qp.model.n_in != n_in:
-                qp = proxqp.dense.QP(k, 0, n_in, True)
-                for key, value in self._settings.items():
-                    setattr(qp.settings, key, value)
-                if self.warm_start:
-                    qp.settings.initial_guess = proxqp.InitialGuess.WARM_START
-                qp.init(Hs, gs, None, None, Gs, ls, us, lb, ub)
-                if self.warm_start:
-                    self._qp = qp
-            else:
-                qp.update(Hs, gs, None, None, Gs, ls, us, lb, ub)
-            t0 = time.perf_counter()
-            if self.warm_start:
-                qp.solve(x0, None, None)
-            else:
-                qp.solve()
-            elapsed = time.perf_counter() - t0
-        except (ValueError, RuntimeError, ArithmeticError, TypeError) as exc:
-            self.reset()
-            return (
-                None,
-                None,
-                _st.SOLVER_ERROR,
-                f"raised {type(exc).__name__}",
-                0,
-                0.0,
-                f"ProxSuite raised {type(exc).__name__}: {exc}",
-                None,
-            )
-        res = qp.results
-        out = res.info.status
-        iters = int(res.info.iter)
-        if out == proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE:
-            # confirm with a fresh, stricter solve (module doc of _RECHECK)
-            strict = proxqp.dense.QP(k, 0, n_in, True)
-            for key, value in {**self._settings, **_RECHECK}.items():
-                setattr(strict.settings, key, value)
-            strict.settings.initial_guess = proxqp.InitialGuess.WARM_START
-            t0 = time.perf_counter()
-            try:
-                strict.init(Hs, gs, None, None, Gs, ls, us, lb, ub)
-                strict.solve(x0, None, None)
-            except (ValueError, RuntimeError, ArithmeticError, TypeError):
-                strict = None
-            elapsed += time.perf_counter() - t0
-            if strict is not None and strict.results.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED:
-                res, out = strict.results, strict.results.info.status
-                iters += int(res.info.iter)
-                self.reset()  # the persistent QP was left in its infeasible state
-        status, name, message = proxsuite_status(
-            proxqp,
-            qp,
-            out,
-            "infeasible: the contact cones and the torque limits cannot hold "
-            "together (the robot would slip, tip or fall)",
-        )
-        if status != _st.SOLVED:
-            self.reset()
-        duals = np.array(res.z) if res.z is not None else np.zeros(0)
-        return np.array(res.x), duals, status, name, iters, elapsed, message, res
-
-    def _run_qpsolvers(self, mats: ContactQPMatrices, sqp):
-        """A ``qpsolvers`` backend on the scaled (Q1), the cone rows as G z ≤ h: (z, duals, status,
-        name, iterations, s, message, the ``qpsolvers.Solution``)."""
-        qpsolvers = self._qpsolvers
-        k = mats.g.size
-        lbf = np.where(np.isfinite(sqp.lb), sqp.lb, -BIG)
-        ubf = np.where(np.isfinite(sqp.ub), sqp.ub, BIG)
-        problem = qpsolvers.Problem(sqp.H, sqp.g, sqp.G, sqp.upper_g, None, None, lbf, ubf)
-        t0 = time.perf_counter()
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # the status is reported in the Solution instead
-                sol = qpsolvers.solve_problem(problem, solver=self.solver, initvals=sqp.z0, **self._settings)
-        except Exception as exc:  # noqa: BLE001 - a backend's own error type; reported, never raised
-            return (
-                None,
-                None,
-                _st.SOLVER_ERROR,
-                f"raised {type(exc).__name__}",
-                0,
-                time.perf_counter() - t0,
-                f"{self.solver} raised {type(exc).__name__}: {exc}",
-                None,
-            )
-        elapsed = time.perf_counter() - t0
-        status, name, iters = qpsolvers_status(self.solver, sol)
-        message = "" if status == _st.SOLVED else f"{self.solver} returned {name}"
-        if status == _st.INFEASIBLE:
-            message = (
-                f"infeasible ({self.solver}): the contact cones and the torque limits cannot hold "
-                "together (the robot would slip, tip or fall)"
-            )
-        x = None if sol.x is None else np.asarray(sol.x, dtype=float)
-        n_in = mats.G.shape[0]
-        zin = getattr(sol, "z", None)
-        zin = np.zeros(n_in) if zin is None or np.size(zin) != n_in else np.asarray(zin, dtype=float)
-        zb = getattr(sol, "z_box", None)
-        zb = np.zeros(k) if zb is None or np.size(zb) != k else np.asarray(zb, dtype=float)
-        duals = np.concatenate((zin, zb))
-        # an interior-point backend's multipliers of inactive rows are small but not zero: the
-        # polish starts from the rows whose multiplier matters (and those at their bound)
-        top = float(np.abs(duals).max(initial=0.0))
-        duals[np.abs(duals) <= 1e-6 * top] = 0.0
-        return x, duals, status, name, iters, elapsed, message, sol
 
     # ------------------------------------------------------------------ results and fallbacks
     def _fallback_torques(self, ct, ideal, lower, upper) -> np.ndarray:
