@@ -124,3 +124,72 @@ def test_every_backend_gives_the_reference_lexicographic_optimum(standing):
             assert mine <= theirs + 1e-7 * max(1.0, abs(theirs)), (i, mine, theirs)
         assert set(first.active) <= set(problem.labels)
     assert binding == len(states)  # the friction and CoP rows bind in every state: the QP path
+
+
+def test_a_level_the_torques_cannot_move_is_skipped():
+    """A CoM task on a free-floating robot without contacts: the actuated torques cannot move its
+    centre of mass (the level's matrix is rounding, 1e-17). It is skipped, and the answer is that of
+    the controller without it — not a rounding-driven one outside the torque box."""
+    from wbc.model.random_robots import random_robot
+
+    robot, _ = random_robot(12, root="free_flyer", n_joints=7, gravity=True, torque_limit=5.0)
+    rng = np.random.default_rng(0)
+    q = robot.random_configuration(rng)
+    v = rng.normal(scale=0.3, size=robot.nv)
+    force = wbc.ForceTask("ee", force=[3.0, -2.0, 1.0])
+    posture = wbc.PostureTask(robot, robot.random_configuration(rng), kp=20.0)
+    for solver in ("proxsuite", "quadprog"):
+        with_com = wbc.WholeBodyController(robot, [force, wbc.ComTask(kp=50.0), posture], solver=solver)
+        without = wbc.WholeBodyController(robot, [force, posture], solver=solver)
+        a, b = with_com.solve(q, v), without.solve(q, v)
+        assert a.status == "solved" and not a.fallback
+        assert (np.abs(a.tau) <= 5.0 + 1e-9).all()
+        assert np.abs(a.tau - b.tau).max() <= 1e-9 * max(1.0, float(np.abs(b.tau).max()))
+
+
+def test_rows_that_stopped_binding_do_not_stay_in_the_warm_start():
+    """After a step that saturates the torques, a step with nothing binding takes the shortcut again
+    (the warm start keeps only rows with a positive multiplier) and equals a fresh controller's."""
+    robot = wbc.load_robot("fixed_arm")
+    rng = np.random.default_rng(2)
+    q = robot.random_configuration(rng)
+    v = np.zeros(robot.nv)
+    task = wbc.ForceTask("ee", force=[1e4, 0.0, 0.0])
+    ctrl = wbc.WholeBodyController(robot, [task])
+    big = ctrl.solve(q, v)
+    assert big.active  # the torque box binds
+    task.set_target([0.1, 0.0, 0.0])
+    small = ctrl.solve(q, v)  # (the warm start's guess no longer binds: the exact cascade)
+    fresh = wbc.WholeBodyController(robot, [wbc.ForceTask("ee", force=[0.1, 0.0, 0.0])]).solve(q, v)
+    assert fresh.solver_status == "ideal" and not small.active
+    assert np.abs(small.tau - fresh.tau).max() <= 1e-9 * max(1.0, float(np.abs(fresh.tau).max()))
+    again = ctrl.solve(q, v)  # nothing bound at the last step: the shortcut, bit for bit
+    assert again.solver_status == "ideal" and np.array_equal(again.tau, fresh.tau)
+
+
+def test_qp_controller_misuse_gets_project_errors():
+    from wbc.control.qp import FreeQP
+
+    robot = wbc.load_robot("fixed_arm")
+    task = wbc.Task("ee")
+    with pytest.raises(wbc.InvalidInputError, match="at most 4 positional arguments"):
+        wbc.QPController(robot, task, None, "proxsuite", [])
+
+    class Mine(wbc.QPController):
+        pass
+
+    with pytest.raises(wbc.InvalidInputError, match="subclass wbc.control.qp.FreeQP"):
+        Mine(robot, task)
+
+    class Counting(FreeQP):  # the supported way: subclass a kind
+        def solve(self, *args, **kwargs):
+            self.calls = getattr(self, "calls", 0) + 1
+            return super().solve(*args, **kwargs)
+
+    ctrl = Counting(robot, task)
+    assert isinstance(ctrl, wbc.QPController) and ctrl.solve(robot.neutral(), None, np.ones(3)).success
+    assert ctrl.calls == 1
+    with pytest.raises(wbc.InvalidInputError, match="already registered"):
+
+        class Again(FreeQP, kind="free"):
+            pass

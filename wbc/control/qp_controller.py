@@ -83,15 +83,30 @@ class QPController(QPControllerBase):
     def __init_subclass__(cls, kind: str | None = None, **kwargs):
         super().__init_subclass__(**kwargs)
         if kind is not None:
+            if kind in QPController._KINDS:
+                raise InvalidInputError(
+                    f"a QP controller of kind {kind!r} is already registered "
+                    f"({QPController._KINDS[kind].__qualname__}); subclass it instead"
+                )
             QPController._KINDS[kind] = cls
 
     def __new__(cls, *args, **kwargs):
+        if len(args) > 4:
+            raise InvalidInputError(
+                f"QPController takes at most 4 positional arguments (robot, task, torque_limits, "
+                f"solver), got {len(args)}; contacts and the options are keywords"
+            )
         if cls is QPController:
             kind = "free" if kwargs.get("contacts") is None else "contacts"
             impl = QPController._KINDS.get(kind)
             if impl is None:  # pragma: no cover - wbc imports both problems' modules
                 raise InvalidInputError(f"no QP controller of kind {kind!r} is registered (import wbc first)")
             cls = impl
+        elif not any(issubclass(cls, impl) for impl in QPController._KINDS.values()):
+            raise InvalidInputError(
+                f"{cls.__qualname__} subclasses QPController, which only chooses a problem: subclass "
+                "wbc.control.qp.FreeQP (no contacts) or wbc.control.contact_qp.ContactQP (contacts)"
+            )
         return super().__new__(cls)
 
     def __repr__(self) -> str:

@@ -289,7 +289,9 @@ class WholeBodyController:
     def problem(self, q, v, tau0=None) -> WholeBodyProblem:
         """The lexicographic problem the next :meth:`solve` at (q, v) answers, for inspection and
         independent checks: the levels (‖R Γ − b‖², highest first, then the posture level and, with
-        contacts, the internal-force level) and the constraint rows lower ≤ C Γ ≤ upper."""
+        contacts, the internal-force level) and the constraint rows lower ≤ C Γ ≤ upper. Like the
+        first :meth:`solve`, a first call fixes the targets of the tasks that hold where they are
+        first seen (a CoM or frame task without a target)."""
         _, levels, cons, _, _ = self._stated(q, v, tau0)
         C, lo, hi, labels = _stack(cons, self.robot.num_actuated)
         return WholeBodyProblem([(lv.matrix, lv.vector, list(lv.names)) for lv in levels], C, lo, hi, labels)
@@ -331,6 +333,8 @@ class WholeBodyController:
                 return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, "unconstrained", 0)
         try:
             tau, (status, iters) = self._lexicographic(levels, k, (C, lo, hi), warm=True)
+            if not _feasible(C, lo, hi, tau, 1e-7):  # never a "solved" answer outside the constraints
+                raise _LevelFailed(0, np.zeros(k), status, iters, "the answer violates the constraints")
             return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, status, iters)
         except _LevelFailed as exc:
             if exc.level > 0:  # the levels above were solved: keep their optimum
@@ -372,6 +376,23 @@ class WholeBodyController:
         try:
             x, (status, iters) = self._lexicographic(aug_levels, k + ns, aug)
             tau = x[:k]
+            if _feasible(C, lo, hi, tau, 1e-9):
+                # the least violation is zero: the constraints hold, and with the slacks held at
+                # zero the levels are those of the problem itself (a level solver had failed)
+                return self._result(
+                    state,
+                    levels,
+                    rows,
+                    tau,
+                    C,
+                    lo,
+                    hi,
+                    labels,
+                    SOLVED,
+                    status,
+                    iters,
+                    message=f"solved with the constraints as soft rows, violation 0 (first: {first.message})",
+                )
         except _LevelFailed as exc:
             tau = np.clip(exc.x[:k], lob, hib) if lob.size else exc.x[:k]
             status, iters = exc.status, exc.iterations
@@ -410,15 +431,19 @@ class WholeBodyController:
         x = np.zeros(k)
         Z = np.eye(k)
         status, iters = "unconstrained", 0
+        # (a level all of whose entries are rounding of the others' scale — a CoM task on a free
+        # robot, whose torques cannot move its centre of mass — is skipped like rounding in Z)
+        top_norm = max((float(np.sqrt(np.sum(lv.matrix * lv.matrix))) for lv in levels), default=0.0)
         for i, lv in enumerate(levels):
             if Z.shape[1] == 0:
                 break
             RZ = lv.matrix @ Z
-            # rank decisions relative to the level's own matrix: a level that the null space of
-            # those above leaves with rounding only (the acceleration energy on the internal-force
-            # torques) can change nothing there, and a threshold relative to that rounding would
-            # call it full rank and take the null space from the levels below
-            noise = _ROUNDING * float(np.sqrt(np.sum(lv.matrix * lv.matrix)))
+            # rank decisions relative to the level's own matrix (and the largest level's): a level
+            # that the null space of those above leaves with rounding only (the acceleration
+            # energy on the internal-force torques) can change nothing there, and a threshold
+            # relative to that rounding would call it full rank and take the null space from the
+            # levels below
+            noise = _ROUNDING * max(float(np.sqrt(np.sum(lv.matrix * lv.matrix))), top_norm)
             if not np.abs(RZ).max(initial=0.0) > noise:
                 continue
             rhs = lv.vector - lv.matrix @ x
@@ -471,27 +496,40 @@ class WholeBodyController:
                 return self._settled(got, rows, C.shape[0], level, ACTIVE_SET, 0)
         if self.solver == "proxsuite":
             out = _proxsuite(H, g, CZ, l, u, self.settings)
-            if out[0] is None and "INFEASIBLE" in out[1] and not first and _has_daqp():
-                # u = 0 is feasible by construction: a degenerate level, retried with DAQP's
-                # dual active set
+            if out[0] is None and _has_daqp():
+                # a degenerate level (below the first, u = 0 is feasible by construction) or one
+                # ProxSuite did not finish: DAQP's dual active set
                 retry = _qpsolvers(H, g, CZ, l, u, "daqp", {})
                 if retry[0] is not None:
                     out = (retry[0], f"{out[1]}→daqp", out[2], "", retry[4])
         else:
             out = _qpsolvers(H, g, CZ, l, u, self.solver, self.settings)
-            if out[0] is not None and not _level_optimal(H, g, CZ, l, u, out[0]):
-                # an active-set backend on a level whose Hessian is singular (a task with fewer
-                # rows than the null space it acts in) can stop short of the optimum: the level
-                # is solved again by ProxSuite, which handles semidefinite Hessians
+            if out[0] is None and first:  # (below the first level the primal method starts at u = 0)
                 retry = _proxsuite(H, g, CZ, l, u, {})
+                if retry[0] is None and self.solver != "daqp" and _has_daqp():
+                    retry = _qpsolvers(H, g, CZ, l, u, "daqp", {})
                 if retry[0] is not None:
-                    out = (retry[0], f"{out[1]}→proxsuite", out[2] + retry[2], "", retry[4])
-        if out[0] is not None:  # from the backend's answer to the exact optimum
+                    out = (retry[0], f"{out[1]}→{retry[1]}", out[2] + retry[2], "", retry[4])
+        if out[0] is not None:  # from the backend's answer, made feasible, to the exact optimum
             got = primal_active_set(M, r, rows, _feasible_toward_zero(rows, out[0], first), BACKEND_ROUNDS)
             if got is not None:
                 return self._settled(got, rows, C.shape[0], level, out[1], out[2])
+        if not first:  # u = 0 is feasible below the first level: the primal method from there
+            got = primal_active_set(M, r, rows, np.zeros(n), BACKEND_ROUNDS)
+            if got is not None:
+                status = f"{out[1]}→active_set"
+                return self._settled(got, rows, C.shape[0], level, status, out[2])
+        if out[0] is not None and self.solver != "proxsuite" and not _level_optimal(H, g, CZ, l, u, out[0]):
+            # an active-set backend on a level whose Hessian is singular (a task with fewer rows
+            # than the null space it acts in) can stop short of the optimum: ProxSuite again
+            retry = _proxsuite(H, g, CZ, l, u, {})
+            out = (retry[0], f"{out[1]}→proxsuite", out[2] + retry[2], retry[3], retry[4])
         if level is not None:
             self._work.pop(level, None)
+        if out[0] is not None and not _level_optimal(H, g, CZ, l, u, out[0], 1e-6):
+            # no verified optimum of this level: the cascade stops here (the caller keeps the
+            # optimum of the levels above, or for the first level the constraints' fallback)
+            return None, out[1], out[2], f"{out[1]}: the level's answer fails its KKT check", None
         strong = np.zeros(C.shape[0], dtype=bool)
         if out[0] is not None and out[4] is not None:
             strong[np.flatnonzero(keep)] = out[4] > 1e-6
@@ -504,8 +542,8 @@ class WholeBodyController:
     def _settled(self, got, rows: LevelRows, n_rows: int, level: int | None, status: str, iters: int):
         """_qp's answer from a settled active-set refinement (u, multipliers, working set, rounds)."""
         u, mult, work, rounds = got
-        if level is not None:
-            self._work[level] = rows.keys(work)
+        if level is not None:  # the rows that bind (a positive multiplier): the next step's guess
+            self._work[level] = rows.keys(np.flatnonzero(mult > 0))
         strong = np.zeros(n_rows, dtype=bool)
         strong[rows.source[mult > 0]] = True  # (refine_working_set zeroes the insignificant ones)
         return u, status, iters + rounds, "", strong
