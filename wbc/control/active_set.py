@@ -136,6 +136,7 @@ class ActiveSet:
         "_icn",
         "_tol1",
         "_phi",
+        "capped",
     )
 
     def __init__(self, pb, force, tau0, ideal, lim: TorqueLimits, exact: bool):
@@ -176,11 +177,13 @@ class ActiveSet:
         self.pb, self.ideal, self.tau0, self.lm, self.exact, self.force = (pb, ideal, tau0, lm, exact, force)
         self.lb, self.ub, self.lbt, self.ubt, self.xtol = (lim.lower, lim.upper, lim.lbt, lim.ubt, lim.xtol)
         self._P = self._phi = None
+        self.capped = False  # :meth:`run` used up its steps (not a failed solve)
 
     # ---------------------------------------------------------------- the method
     def run(self, side, max_steps: int):
         """(Γ, side, rounds) at the verified optimum from the working set ``side``, or None when
-        the primal phase has not converged in ``max_steps`` steps."""
+        the primal phase has not converged in ``max_steps`` steps (then :attr:`capped` is set) or
+        a working set's solve failed."""
         lb, ub, lbt, ubt = self.lb, self.ub, self.lbt, self.ubt
         rounds = 0
         for _ in range(PDAS_ROUNDS):
@@ -228,6 +231,7 @@ class ActiveSet:
             if wrong is None:
                 return self._done(x, side, rounds)
             side[a[int(rank.argmax())]] = 0  # release the worst
+        self.capped = True
         return None
 
     def _done(self, x, side, rounds):

@@ -15,7 +15,9 @@ from scipy.linalg.lapack import dgesv, dposv
 
 
 # ---------------------------------------------------------------------- polish (exact KKT)
-def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False, max_steps=None):
+def polish_lexicographic(
+    P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False, max_steps=None, pd_rounds: int = 8
+):
     """Exact lexicographic optimum, by an active-set method started at the backend's answer.
 
     Problem (scaled): first minimise f₁ = ½ ‖P x − p‖² over the box, then, among its
@@ -35,8 +37,8 @@ def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False
     of the most wrong-sign multiplier (primary ones first). Each step decreases the objective
     lexicographically, so it does not cycle (barring exact ties).
 
-    Returns the optimal x, or None when it does not terminate within ``max_steps`` (or, with
-    ``exact``, when the force error is not zero).
+    Returns the optimal x, or None when it does not terminate within ``pd_rounds`` rounds and
+    ``max_steps`` steps (default 3 n + 10; or, with ``exact``, when the force error is not zero).
     """
     n = x.size
     scale = float(abs(x).max())
@@ -65,7 +67,7 @@ def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False
 
     # phase 1: primal–dual active set
     hi, lo = hi0.copy(), lo0.copy()
-    for _ in range(8):
+    for _ in range(pd_rounds):
         xb = np.where(hi, ub, lb)
         ws = _lex_working_set(P, p, H2, g2, xb, hi, lo, ideal_z, tols)
         if ws is None:

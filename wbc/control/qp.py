@@ -138,6 +138,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import LinAlgError
 
+from wbc.control import qp_daqp
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits, first_solve
 from wbc.control.contact_qp import ContactQP, ContactQPController  # noqa: F401  (re-exported)
@@ -201,6 +202,25 @@ _MSG_TINY = (
     "backend not called)"
 )
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
+
+SHORTCUT_STEPS = 12
+"""Primal steps of the shortcut's active-set method after the compiled first solve (one linear
+solve each, ~55 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP where
+installed) instead of running up to 3 k + 10 steps (``docs/reliability.md``, "The free QP,
+bounded"). The pure-Python path and ``exact_force`` keep 3 k + 10."""
+
+POLISH_ROUNDS = 3
+"""Primal–dual rounds of :func:`~wbc.control.polish.polish_lexicographic` after a DAQP solve (from
+the ε-QP's exact active set it settles in one or two, or not at all)."""
+
+POLISH_STEPS = 6
+"""Primal steps of :func:`~wbc.control.polish.polish_lexicographic` after a DAQP solve (an SVD
+or KKT solve each, ~100 µs on the humanoid); past them the ε-QP's exact optimum is returned only
+if it passes the KKT check of the lexicographic problem (:data:`VERIFY_TOL`), else flagged."""
+
+VERIFY_TOL = 1e-6
+"""Tolerance of the KKT check (``Solution.check``) an answer must pass to be reported solved when
+no exact lexicographic method settled on it (the ε-QP's optimum, or the backend's answer)."""
 
 
 class FreeQP(QPController, kind="free"):
@@ -343,6 +363,7 @@ class FreeQP(QPController, kind="free"):
         """
         start = time.perf_counter()
         self._as = None
+        self._capped = False
         q, v, force, tau0, bad = self._inputs(q, v, force_desired, tau0, terms)
         if bad is not None and bad[0][1]:  # no configuration: nothing can be computed
             return self._invalid(start, force, np.zeros(self._km[0]), None, bad, q_ok=False)
@@ -380,6 +401,20 @@ class FreeQP(QPController, kind="free"):
                 pb.overflow = (ideal / top, top)
                 return self._too_large(start, force, tau0, pb, t, q, v)
         return self._with_backend(start, pb, t, q, v, force, tau0, ideal)
+
+    def _bounded(self, pb) -> bool:
+        """Whether this step's ε-QP goes to DAQP (:mod:`wbc.control.qp_daqp`): with the
+        shortcut, the polish and the default backend, not ``exact_force``, DAQP installed, and
+        either X rank deficient (no shortcut: ProxSuite and the polish were the slow path) or the
+        shortcut's active-set method out of steps (:data:`SHORTCUT_STEPS`)."""
+        return (
+            self.shortcut
+            and self.polish
+            and self._qpsolvers is None
+            and not self.exact_force
+            and (pb.damped or self._capped)
+            and qp_daqp.available()
+        )
 
     def _stated(self, pb: ReducedProblem, force: np.ndarray, tau0) -> LexicographicProblem:
         """The step's problem, kept by its result for :meth:`Solution.check` (``force`` is the
@@ -501,25 +536,49 @@ class FreeQP(QPController, kind="free"):
         k, m = self._km
         lower, upper = self.torque_lower, self.torque_upper
         sqp = scaled_qp(pb, force, tau0, ideal, lower, upper, self.exact_force)
-        res = self._call_backend(sqp)
+        bounded = self._bounded(pb)
+        res = None
+        if bounded:
+            res = qp_daqp.solve_box(sqp, self._side)
+            if res is not None and res.status != _st.SOLVED:
+                res = None  # ProxSuite instead
+        if res is None:
+            bounded = False
+            res = self._call_backend(sqp)
         status = res.status
         message = res.message
-        polished = False
+        polished = exact = False
+        fallback = False
         if status == _st.SOLVED and (res.x is None or not np.all(np.isfinite(res.x))):
             status, message = _st.SOLVER_ERROR, "the backend reported success but no finite x"
         if status == _st.SOLVED:
             z = res.x
             if self.polish:
                 try:
-                    out = self._polish(pb, force, tau0, ideal, sqp, z, res.z)
+                    out, exact = self._polish(pb, force, tau0, ideal, sqp, z, res.z, self.shortcut)
                 except (LinAlgError, ValueError):
-                    out = None  # keep the backend's answer
+                    out, exact = None, False  # keep the backend's answer
                 if out is not None:
                     z = out
                     polished = True
             tau = np.minimum(np.maximum(z * sqp.sd, lower), upper)
+            if self.polish and not exact:
+                # no exact lexicographic method settled: the answer (the ε-QP's exact optimum or
+                # the backend's own) counts as solved only if the KKT check of the problem holds
+                check = self._stated(pb, force, tau0).check(tau, VERIFY_TOL)
+                what = "the exact optimum of the ε-QP" if polished else "the backend's answer"
+                if check.optimal:
+                    message = (
+                        f"{what}, KKT conditions of the lexicographic problem verified to "
+                        f"{VERIFY_TOL:g} (no exact lexicographic working set found)"
+                    )
+                else:
+                    status, fallback = _st.MAX_ITER, True
+                    message = (
+                        f"the exact lexicographic polish did not settle (step budget) and {what} "
+                        f"fails the KKT check ({check.reason}); fallback: {what}, within the limits"
+                    )
             active = self._limit_data(lower, upper).at_limits(tau)
-            fallback = False
             side = np.zeros(k, dtype=np.int8)
             ta = tau.take(active)
             side[active] = np.where(upper.take(active) - ta <= ta - lower.take(active), 1, -1)
@@ -666,7 +725,8 @@ class FreeQP(QPController, kind="free"):
                     if found is None:
                         found = self._first_working_set(ideal, lim)
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
-                    out = solver.run(found, 3 * found.size + 10)
+                    out = solver.run(found, SHORTCUT_STEPS)
+                    self._capped = solver.capped
         except (LinAlgError, ValueError):
             out = None
         if out is None:
@@ -677,18 +737,21 @@ class FreeQP(QPController, kind="free"):
         self._side_ideal = ideal
         return tau, rounds
 
-    def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual):
-        """The backend's answer refined to the exact lexicographic optimum (module docstring).
+    def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual, bounded=False):
+        """(z, exact): the backend's answer refined to the exact lexicographic optimum (module
+        docstring), ``exact`` True; or the exact optimum of the ε-QP, ``exact`` False (the caller
+        verifies it); or (None, False) (the backend's answer is used as it is, verified).
 
         First the active-set method of :class:`~wbc.control.active_set.ActiveSet` from the
         backend's active set (the primary force error minimised exactly, then the secondary term
-        among the torques of that optimal force); then, if it has not converged or X is rank
-        deficient, the scaled lexicographic active-set polish
-        (:func:`~wbc.control.polish.polish_lexicographic`); if it finds no verified active set,
-        the exact optimum of the ε-QP itself (:func:`~wbc.control.polish.polish_weighted`); if
-        neither, None (the backend's answer is used as it is).
+        among the torques of that optimal force) — not when the shortcut's run of it used up its
+        steps on this problem; then, if it has not converged or X is rank deficient, the scaled
+        lexicographic active-set polish (:func:`~wbc.control.polish.polish_lexicographic`,
+        :data:`POLISH_ROUNDS` and :data:`POLISH_STEPS` with the shortcut on, ``bounded``); if it finds no
+        verified active set, the exact optimum of the ε-QP itself
+        (:func:`~wbc.control.polish.polish_weighted`).
         """
-        if not pb.damped:
+        if not pb.damped and not self._capped:
             # the active-set method (:class:`~wbc.control.active_set.ActiveSet`) from the backend's active set
             try:
                 lim = self._limit_data(self.torque_lower, self.torque_upper)
@@ -704,7 +767,7 @@ class FreeQP(QPController, kind="free"):
                 if not side.any() and not (ideal > lim.ubt).any() and not (ideal < lim.lbt).any():
                     # no limit held and the ideal torques within the limits: they are the
                     # optimum (what the active-set method returns from an empty working set)
-                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd
+                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd, True
                 solver = self._as
                 if solver is None:
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
@@ -712,12 +775,12 @@ class FreeQP(QPController, kind="free"):
             except (LinAlgError, ValueError):
                 out = None
             if out is not None:
-                return out[0] / sqp.sd
+                return out[0] / sqp.sd, True
         ideal_z = None if pb.damped else ideal / sqp.sd
         try:
             P, p = pb.P, pb.p(force)
         except LinAlgError:
-            return None
+            return None, False
         d, c = sqp.d, sqp.c
         H2, g2 = pb.secondary(tau0)
         H2 = H2 * d
@@ -728,12 +791,23 @@ class FreeQP(QPController, kind="free"):
             H2 /= top
             g2 /= top
         out = polish_lexicographic(
-            P * d, p / c, H2, g2, sqp.lb, sqp.ub, z, zdual, ideal_z, exact=self.exact_force
+            P * d,
+            p / c,
+            H2,
+            g2,
+            sqp.lb,
+            sqp.ub,
+            z,
+            zdual,
+            ideal_z,
+            exact=self.exact_force,
+            max_steps=POLISH_STEPS if bounded else None,
+            pd_rounds=POLISH_ROUNDS if bounded else 8,
         )
-        if out is None:
-            out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
-            out = None if out is None else out[0]
-        return out
+        if out is not None:
+            return out, True
+        out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
+        return (None, False) if out is None else (out[0], False)
 
     # ------------------------------------------------------------------ backends
     def _solve_proxsuite(self, sqp: ScaledQP) -> BackendResult:
