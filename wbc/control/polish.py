@@ -328,3 +328,67 @@ def kkt_solve(H, g, Aeq, beq, f, a, xs):
     if not np.isfinite(sol).all() or float(abs(Aeq @ xs - beq).max()) > eq_tol:
         return None
     return xs, sol[nf:]
+
+
+# ---------------------------------------------------------------------- a certificate (cheap)
+def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float) -> str:
+    """Why x is not a KKT point of the lexicographic problem of :func:`polish_lexicographic` at
+    the relative tolerance ``tol``, or "" when explicit multipliers certify that it is.
+
+    The bounded path's check (:mod:`wbc.control.qp`) of an answer no exact method settled on, on
+    the torques (the residuals relative to the scales of ``Solution.check``),
+    in O(k m²) instead of the bounded least-squares fits of
+    :func:`wbc.control.optimality.lexicographic_kkt` (and without loading ``scipy.optimize``).
+    The multipliers are chosen, not fitted, so it is at least as strict: level 1, the primary
+    gradient P_iᵀ (P x − p) is zero (to ``tol`` of its scale) on the free torques and points out
+    of the box on the held ones; those it holds strictly stay fixed; level 2, ν is the
+    least-squares multiplier of the force rows on the free torques, whose secondary gradient
+    ∇f₂ + Pᵀ ν must then vanish, and on the other held torques point out of the box.
+    """
+    scale = max(float(abs(x).max(initial=0.0)), 1e-300)
+    near = 1e-9 * max(scale, float(abs(np.concatenate((lb[lb > -np.inf], ub[ub < np.inf]))).max(initial=0.0)))
+    at_up = x >= ub - near
+    at_lo = (x <= lb + near) & ~at_up
+    sign = np.where(at_up, 1.0, np.where(at_lo, -1.0, 0.0))
+    free = sign == 0.0
+    r = P @ x - p
+    g1 = P.T @ r
+    scale1 = max(_row_sum(P.T @ P) * scale, float(abs(P.T @ p).max(initial=0.0)), 1e-300)
+    t1 = tol * scale1
+    if free.any() and float(abs(g1[free]).max()) > t1:
+        return f"primary gradient {float(abs(g1[free]).max()) / scale1:.3g} on a free torque"
+    out1 = -sign * g1  # > 0: the primary pushes the held torque against its limit
+    if (out1[~free] < -t1).any():
+        return "a primary multiplier of the wrong sign"
+    # the Frank–Wolfe gap: f₁(x) − min f₁ ≤ −Σᵢ min(g₁ᵢ (lᵢ − xᵢ), g₁ᵢ (uᵢ − xᵢ)) (convexity),
+    # a bound on the force error still to gain that the relative residuals above do not give
+    # along the weak directions of P (a singular pose: X rank deficient)
+    with np.errstate(invalid="ignore"):
+        drop = np.minimum(g1 * (lb - x), g1 * (ub - x))
+    drop = drop[np.isfinite(drop)]
+    f1 = 0.5 * float(r @ r)
+    fw = -float(drop.sum()) if drop.size else 0.0
+    if fw > tol * max(f1, 1e-12 * float(p @ p), 1e-300):
+        return f"the force error may still drop by {fw:.3g} (of {f1:.3g}; Frank–Wolfe gap)"
+    fixed = out1 > t1
+    g2x = H2 @ x + g2
+    rest = ~fixed
+    f = np.flatnonzero(free)
+    if f.size:
+        nu = np.linalg.lstsq(P[:, f].T, -g2x[f], rcond=1e-12)[0]
+        res = g2x + P.T @ nu
+    else:
+        res = g2x
+    scale2 = max(_row_sum(H2) * scale, float(abs(g2).max(initial=0.0)), 1e-300)
+    t2 = tol * scale2
+    if f.size and float(abs(res[f]).max()) > t2:
+        return f"secondary gradient {float(abs(res[f]).max()) / scale2:.3g} on a free torque"
+    held = rest & ~free
+    if held.any() and (-sign[held] * res[held] < -t2).any():
+        return "a secondary multiplier of the wrong sign"
+    return ""
+
+
+def _row_sum(a) -> float:
+    """‖a‖∞ of a matrix (the largest absolute row sum), the scale of the KKT check's residuals."""
+    return float(np.abs(a).sum(axis=1).max(initial=0.0))

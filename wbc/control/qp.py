@@ -144,7 +144,7 @@ from wbc.control.active_set import ActiveSet, TorqueLimits, first_solve
 from wbc.control.contact_qp import ContactQP, ContactQPController  # noqa: F401  (re-exported)
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
-from wbc.control.polish import polish_lexicographic, polish_weighted
+from wbc.control.polish import lexicographic_certificate, polish_lexicographic, polish_weighted
 from wbc.control.qp_backends import (
     BIG,
     NATIVE_SOLVER,
@@ -218,9 +218,14 @@ POLISH_STEPS = 6
 or KKT solve each, ~100 µs on the humanoid); past them the ε-QP's exact optimum is returned only
 if it passes the KKT check of the lexicographic problem (:data:`VERIFY_TOL`), else flagged."""
 
+CONTINUATION_EPS = 1e-12
+"""ε of the second DAQP solve where the exact polish did not settle from the ε-QP's answer,
+relative to the scaled primary's largest diagonal entry."""
+
 VERIFY_TOL = 1e-6
-"""Tolerance of the KKT check (``Solution.check``) an answer must pass to be reported solved when
-no exact lexicographic method settled on it (the ε-QP's optimum, or the backend's answer)."""
+"""Relative tolerance of the KKT certificate (:func:`~wbc.control.polish.lexicographic_certificate`)
+an answer must pass to be reported solved when no exact lexicographic method settled on it (the
+ε-QP's optimum, or the backend's answer); else it is a flagged fallback."""
 
 
 class FreeQP(QPController, kind="free"):
@@ -555,29 +560,30 @@ class FreeQP(QPController, kind="free"):
             z = res.x
             if self.polish:
                 try:
-                    out, exact = self._polish(pb, force, tau0, ideal, sqp, z, res.z, self.shortcut)
-                except (LinAlgError, ValueError):
-                    out, exact = None, False  # keep the backend's answer
+                    out, exact, why = self._polish(pb, force, tau0, ideal, sqp, z, res.z, self.shortcut)
+                except (LinAlgError, ValueError) as exc:
+                    out, exact, why = None, False, f"the polish failed ({type(exc).__name__})"
                 if out is not None:
                     z = out
                     polished = True
+                if not exact:
+                    # no exact lexicographic method settled: the answer (the ε-QP's exact optimum
+                    # or the backend's own) is solved only if multipliers certify its KKT
+                    # conditions (``polish.lexicographic_certificate``), else a flagged fallback
+                    what = "the exact optimum of the ε-QP" if polished else "the backend's answer"
+                    if not why:
+                        message = (
+                            f"{what}: KKT conditions of the lexicographic problem certified to "
+                            f"{VERIFY_TOL:g} (the exact polish found no working set within its steps)"
+                        )
+                    else:
+                        status, fallback = _st.MAX_ITER, True
+                        message = (
+                            f"the exact lexicographic polish did not settle within its steps and "
+                            f"{what} is not certified optimal ({why}); fallback: {what}, within "
+                            "the limits"
+                        )
             tau = np.minimum(np.maximum(z * sqp.sd, lower), upper)
-            if self.polish and not exact:
-                # no exact lexicographic method settled: the answer (the ε-QP's exact optimum or
-                # the backend's own) counts as solved only if the KKT check of the problem holds
-                check = self._stated(pb, force, tau0).check(tau, VERIFY_TOL)
-                what = "the exact optimum of the ε-QP" if polished else "the backend's answer"
-                if check.optimal:
-                    message = (
-                        f"{what}, KKT conditions of the lexicographic problem verified to "
-                        f"{VERIFY_TOL:g} (no exact lexicographic working set found)"
-                    )
-                else:
-                    status, fallback = _st.MAX_ITER, True
-                    message = (
-                        f"the exact lexicographic polish did not settle (step budget) and {what} "
-                        f"fails the KKT check ({check.reason}); fallback: {what}, within the limits"
-                    )
             active = self._limit_data(lower, upper).at_limits(tau)
             side = np.zeros(k, dtype=np.int8)
             ta = tau.take(active)
@@ -738,9 +744,11 @@ class FreeQP(QPController, kind="free"):
         return tau, rounds
 
     def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual, bounded=False):
-        """(z, exact): the backend's answer refined to the exact lexicographic optimum (module
-        docstring), ``exact`` True; or the exact optimum of the ε-QP, ``exact`` False (the caller
-        verifies it); or (None, False) (the backend's answer is used as it is, verified).
+        """(z, exact, why): the backend's answer refined to the exact lexicographic optimum
+        (module docstring), ``exact`` True; or the exact optimum of the ε-QP, ``exact`` False; or
+        None (the backend's answer is used as it is), ``exact`` False. ``why`` is "" when the
+        answer is exact or certified by :func:`~wbc.control.polish.lexicographic_certificate`
+        (:data:`VERIFY_TOL`), else why it is not (the caller flags it).
 
         First the active-set method of :class:`~wbc.control.active_set.ActiveSet` from the
         backend's active set (the primary force error minimised exactly, then the secondary term
@@ -767,7 +775,7 @@ class FreeQP(QPController, kind="free"):
                 if not side.any() and not (ideal > lim.ubt).any() and not (ideal < lim.lbt).any():
                     # no limit held and the ideal torques within the limits: they are the
                     # optimum (what the active-set method returns from an empty working set)
-                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd, True
+                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd, True, ""
                 solver = self._as
                 if solver is None:
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
@@ -775,12 +783,12 @@ class FreeQP(QPController, kind="free"):
             except (LinAlgError, ValueError):
                 out = None
             if out is not None:
-                return out[0] / sqp.sd, True
+                return out[0] / sqp.sd, True, ""
         ideal_z = None if pb.damped else ideal / sqp.sd
         try:
             P, p = pb.P, pb.p(force)
         except LinAlgError:
-            return None, False
+            return None, False, "the primary's matrices could not be formed"
         d, c = sqp.d, sqp.c
         H2, g2 = pb.secondary(tau0)
         H2 = H2 * d
@@ -790,24 +798,52 @@ class FreeQP(QPController, kind="free"):
         if top > 0.0:
             H2 /= top
             g2 /= top
-        out = polish_lexicographic(
-            P * d,
-            p / c,
-            H2,
-            g2,
-            sqp.lb,
-            sqp.ub,
-            z,
-            zdual,
-            ideal_z,
-            exact=self.exact_force,
-            max_steps=POLISH_STEPS if bounded else None,
-            pd_rounds=POLISH_ROUNDS if bounded else 8,
-        )
+        Ps, ps = P * d, p / c
+        out = None
+        z_eps, zdual_eps = z, zdual  # the backend's answer (of the ε-QP)
+        if bounded and qp_daqp.available() and not self.exact_force:
+            # DAQP again with a far smaller ε (CONTINUATION_EPS of the primary's scale; the ε-QP
+            # tends to the lexicographic problem as ε → 0, and its active set with it),
+            # warm-started with the backend's active set, then the exact polish from its answer
+            side = np.zeros(z.size, dtype=np.int8)
+            if zdual is not None:
+                side[zdual > 0.0] = 1
+                side[zdual < 0.0] = -1
+            Hc = Ps.T @ Ps
+            e = CONTINUATION_EPS * max(float(Hc.diagonal().max()), 1e-300)
+            Hc += e * H2
+            gc = -(Ps.T @ ps)
+            gc += e * g2
+            res = qp_daqp.solve_box(sqp, side, Hc, gc)
+            if res is not None and res.x is not None:
+                z, zdual = res.x, res.z
+        if out is None:
+            out = polish_lexicographic(
+                Ps,
+                ps,
+                H2,
+                g2,
+                sqp.lb,
+                sqp.ub,
+                z,
+                zdual,
+                ideal_z,
+                exact=self.exact_force,
+                max_steps=POLISH_STEPS if bounded else None,
+                pd_rounds=POLISH_ROUNDS if bounded else 8,
+            )
         if out is not None:
-            return out, True
+            return out, True, ""
+        z, zdual = z_eps, zdual_eps
         out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
-        return (None, False) if out is None else (out[0], False)
+        if self.exact_force:  # the certificate is of the least-squares problem
+            why = "exact_force: no certificate of the equality-constrained problem"
+        else:
+            lim = self._limit_data(self.torque_lower, self.torque_upper)
+            tau = np.minimum(np.maximum((z if out is None else out[0]) * sqp.sd, lim.lower), lim.upper)
+            H2t, g2t = pb.secondary(tau0)
+            why = lexicographic_certificate(P, p, H2t, g2t, lim.lower, lim.upper, tau, VERIFY_TOL)
+        return (None if out is None else out[0]), False, why
 
     # ------------------------------------------------------------------ backends
     def _solve_proxsuite(self, sqp: ScaledQP) -> BackendResult:

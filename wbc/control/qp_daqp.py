@@ -69,10 +69,13 @@ def _daqp():
     return _module[0]
 
 
-def solve_box(sqp: ScaledQP, side: np.ndarray | None = None) -> BackendResult | None:
+def solve_box(sqp: ScaledQP, side: np.ndarray | None = None, H=None, g=None) -> BackendResult | None:
     """DAQP on the scaled ε-QP (box constraints only), warm-started with the working set ``side``
     (+1 at the upper limit, −1 at the lower one, 0 free; None: none); None when DAQP is not
     installed or raises.
+
+    ``H``, ``g``: another Hessian and gradient in the same scaled variables (a smaller ε), with the
+    limits of ``sqp``.
 
     The result's ``x`` is the scaled solution, ``z`` the box multipliers in the sign convention of
     ProxSuite's (> 0 at an upper limit, < 0 at a lower one), which the polish reads as the active
@@ -80,7 +83,9 @@ def solve_box(sqp: ScaledQP, side: np.ndarray | None = None) -> BackendResult | 
     daqp = _daqp()
     if daqp is None:
         return None
-    k = sqp.g.size
+    H = sqp.H if H is None else H
+    g = sqp.g if g is None else g
+    k = g.size
     upper = np.minimum(sqp.ub, _INF)
     lower = np.maximum(sqp.lb, -_INF)
     sense = np.zeros(k, dtype=np.int32)
@@ -90,7 +95,7 @@ def solve_box(sqp: ScaledQP, side: np.ndarray | None = None) -> BackendResult | 
     t0 = time.perf_counter()
     try:
         z, _, flag, info = daqp.solve(
-            np.ascontiguousarray(sqp.H), sqp.g, np.zeros((0, k)), upper, lower, sense, iter_limit=ITER_LIMIT
+            np.ascontiguousarray(H), g, np.zeros((0, k)), upper, lower, sense, iter_limit=ITER_LIMIT
         )
     except (ValueError, RuntimeError, ArithmeticError, TypeError):
         return None
