@@ -177,19 +177,20 @@ class ActiveSet:
         self.pb, self.ideal, self.tau0, self.lm, self.exact, self.force = (pb, ideal, tau0, lm, exact, force)
         self.lb, self.ub, self.lbt, self.ubt, self.xtol = (lim.lower, lim.upper, lim.lbt, lim.ubt, lim.xtol)
         self._P = self._phi = None
-        self.capped = False  # :meth:`run` used up its steps (not a failed solve)
+        self.capped = False  # :meth:`run` gave up: out of steps, or a working set it cannot solve
 
     # ---------------------------------------------------------------- the method
     def run(self, side, max_steps: int):
         """(Γ, side, rounds) at the verified optimum from the working set ``side``, or None when
-        the primal phase has not converged in ``max_steps`` steps (then :attr:`capped` is set) or
-        a working set's solve failed."""
+        the primal phase has not converged in ``max_steps`` steps or a working set's solve failed
+        (then :attr:`capped` is set: the method gave up on this problem)."""
         lb, ub, lbt, ubt = self.lb, self.ub, self.lbt, self.ubt
         rounds = 0
         for _ in range(PDAS_ROUNDS):
             rounds += 1
             out = self.solve(side)
             if out is None:
+                self.capped = True
                 return None
             x, a, wrong, _ = out
             up = (x > ubt).nonzero()[0]
@@ -211,6 +212,7 @@ class ActiveSet:
             rounds += 1
             out = self.solve(side)
             if out is None:
+                self.capped = True
                 return None
             xt, a, wrong, rank = out
             # ratio test over all torques (held ones do not move: xt = x = their limit)

@@ -203,7 +203,7 @@ _MSG_TINY = (
 )
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
 
-SHORTCUT_STEPS = 12
+SHORTCUT_STEPS = 8
 """Primal steps of the shortcut's active-set method after the compiled first solve (one linear
 solve each, ~55 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP where
 installed) instead of running up to 3 k + 10 steps (``docs/reliability.md``, "The free QP,
@@ -304,6 +304,8 @@ class FreeQP(QPController, kind="free"):
         if self._qpsolvers is not None:
             errors += (self._qpsolvers.QPError,) if hasattr(self._qpsolvers, "QPError") else ()
         self._backend_errors = errors
+        if self.shortcut and self.polish and self._qpsolvers is None:
+            qp_daqp.available()  # import DAQP now, not in the first step that needs it
 
     # ------------------------------------------------------------------ limits
     def set_torque_limits(self, limits) -> None:
@@ -817,7 +819,21 @@ class FreeQP(QPController, kind="free"):
             res = qp_daqp.solve_box(sqp, side, Hc, gc)
             if res is not None and res.x is not None:
                 z, zdual = res.x, res.z
-        if out is None:
+                solver = self._as
+                if not pb.damped and solver is not None:
+                    # the shortcut gave up on this problem from the ε-QP's working set: its method
+                    # again (a round costs half a polish step) from this one, a few steps
+                    side[:] = 0
+                    side[(zdual > 0.0) & (sqp.ub < np.inf)] = 1
+                    side[(zdual < 0.0) & (sqp.lb > -np.inf)] = -1
+                    try:
+                        done = solver.run(side, POLISH_STEPS)
+                    except (LinAlgError, ValueError):
+                        done = None
+                    if done is not None:
+                        return done[0] / sqp.sd, True, ""
+                    out = None
+        if out is None and (pb.damped or self._as is None or not bounded):
             out = polish_lexicographic(
                 Ps,
                 ps,
