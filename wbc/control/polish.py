@@ -331,7 +331,7 @@ def kkt_solve(H, g, Aeq, beq, f, a, xs):
 
 
 # ---------------------------------------------------------------------- a certificate (cheap)
-def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float) -> str:
+def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float, gap_tol: float = 1e-8) -> str:
     """Why x is not a KKT point of the lexicographic problem of :func:`polish_lexicographic` at
     the relative tolerance ``tol``, or "" when explicit multipliers certify that it is.
 
@@ -342,8 +342,15 @@ def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float) -> str:
     The multipliers are chosen, not fitted, so it is at least as strict: level 1, the primary
     gradient P_iᵀ (P x − p) is zero (to ``tol`` of its scale) on the free torques and points out
     of the box on the held ones; those it holds strictly stay fixed; level 2, ν is the
-    least-squares multiplier of the force rows on the free torques, whose secondary gradient
-    ∇f₂ + Pᵀ ν must then vanish, and on the other held torques point out of the box.
+    least-squares multiplier of the force rows, whose secondary gradient ∇f₂ + Pᵀ ν must then
+    vanish on the free torques, and on the held torques the primary does not hold point out of
+    the box. And the
+    force error: f₁(x) − min f₁ is at most the Frank–Wolfe gap −Σᵢ min(g₁ᵢ (lᵢ − xᵢ), g₁ᵢ (uᵢ − xᵢ))
+    (f₁ convex), which must be at most ``gap_tol`` × f₁(x) (1e-8: the force error within 5e-9 of
+    the optimum's, relative) or at rounding level (1e-12 of ‖p‖² and of the primary's scale) —
+    the relative residuals alone do not bound it along the weak directions of P (near a singular
+    pose). Level 2's multipliers are least squares over P's rows and the held torques, with the
+    rank cut of ``Solution.check`` (1e-12 of the largest singular value).
     """
     scale = max(float(abs(x).max(initial=0.0)), 1e-300)
     near = 1e-9 * max(scale, float(abs(np.concatenate((lb[lb > -np.inf], ub[ub < np.inf]))).max(initial=0.0)))
@@ -368,24 +375,37 @@ def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float) -> str:
     drop = drop[np.isfinite(drop)]
     f1 = 0.5 * float(r @ r)
     fw = -float(drop.sum()) if drop.size else 0.0
-    if fw > tol * max(f1, 1e-12 * float(p @ p), 1e-300):
+    if fw > max(gap_tol * f1, 1e-12 * max(float(p @ p), scale1 * scale), 1e-300):  # (rounding)
         return f"the force error may still drop by {fw:.3g} (of {f1:.3g}; Frank–Wolfe gap)"
     fixed = out1 > t1
+    # level 2: ∇f₂ + Pᵀ ν + Σ μᵢ eᵢ = 0 over the held torques (μ free where the primary holds the
+    # torque, of the sign that pushes against the limit elsewhere); ν, μ the least-squares
+    # multipliers with the rank cut of ``Solution.check`` (1e-12 of the largest singular value)
     g2x = H2 @ x + g2
-    rest = ~fixed
-    f = np.flatnonzero(free)
-    if f.size:
-        nu = np.linalg.lstsq(P[:, f].T, -g2x[f], rcond=1e-12)[0]
-        res = g2x + P.T @ nu
-    else:
-        res = g2x
+    held = np.flatnonzero(~free)
     scale2 = max(_row_sum(H2) * scale, float(abs(g2).max(initial=0.0)), 1e-300)
     t2 = tol * scale2
-    if f.size and float(abs(res[f]).max()) > t2:
-        return f"secondary gradient {float(abs(res[f]).max()) / scale2:.3g} on a free torque"
-    held = rest & ~free
-    if held.any() and (-sign[held] * res[held] < -t2).any():
+    weak = held[~fixed[held]]
+    cols = list(held)
+    m = P.shape[0]
+    for _ in range(weak.size + 1):
+        # least squares over [Pᵀ, e_cols]; a weak held torque of the wrong sign leaves the
+        # columns (its multiplier 0: its gradient must then vanish), the worst first
+        a = np.hstack((P.T, np.eye(x.size)[:, cols]))
+        u, sv, vt = np.linalg.svd(a, full_matrices=False)
+        keep = sv > 1e-12 * sv[0] if sv.size and sv[0] > 0.0 else np.zeros(sv.size, dtype=bool)
+        coef = vt[keep].T @ ((u[:, keep].T @ -g2x) / sv[keep])
+        res = g2x + a @ coef
+        mu = coef[m:]
+        idx = np.asarray(cols, dtype=int)
+        bad = np.flatnonzero(np.isin(idx, weak) & (sign[idx] * mu < -t2))
+        if not bad.size:
+            break
+        cols.pop(int(bad[np.argmin(sign[idx[bad]] * mu[bad])]))
+    else:
         return "a secondary multiplier of the wrong sign"
+    if float(abs(res).max(initial=0.0)) > t2:
+        return f"secondary gradient {float(abs(res).max()) / scale2:.3g} left by the multipliers"
     return ""
 
 

@@ -830,7 +830,7 @@ class FreeQP(QPController, kind="free"):
                         done = solver.run(side, POLISH_STEPS)
                     except (LinAlgError, ValueError):
                         done = None
-                    if done is not None:
+                    if done is not None and not self._certify(pb, force, tau0, done[0]):
                         return done[0] / sqp.sd, True, ""
                     out = None
         if out is None and (pb.damped or self._as is None or not bounded):
@@ -855,11 +855,16 @@ class FreeQP(QPController, kind="free"):
         if self.exact_force:  # the certificate is of the least-squares problem
             why = "exact_force: no certificate of the equality-constrained problem"
         else:
-            lim = self._limit_data(self.torque_lower, self.torque_upper)
-            tau = np.minimum(np.maximum((z if out is None else out[0]) * sqp.sd, lim.lower), lim.upper)
-            H2t, g2t = pb.secondary(tau0)
-            why = lexicographic_certificate(P, p, H2t, g2t, lim.lower, lim.upper, tau, VERIFY_TOL)
+            why = self._certify(pb, force, tau0, (z if out is None else out[0]) * sqp.sd)
         return (None if out is None else out[0]), False, why
+
+    def _certify(self, pb, force, tau0, tau) -> str:
+        """ "" when :func:`~wbc.control.polish.lexicographic_certificate` certifies Γ (clipped into
+        the limits) at :data:`VERIFY_TOL`, else why not."""
+        lim = self._limit_data(self.torque_lower, self.torque_upper)
+        tau = np.minimum(np.maximum(tau, lim.lower), lim.upper)
+        H2, g2 = pb.secondary(tau0)
+        return lexicographic_certificate(pb.P, pb.p(force), H2, g2, lim.lower, lim.upper, tau, VERIFY_TOL)
 
     # ------------------------------------------------------------------ backends
     def _solve_proxsuite(self, sqp: ScaledQP) -> BackendResult:
