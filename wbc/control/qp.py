@@ -108,6 +108,30 @@ passed to ``solve(x, y, z)``, so z = None). Other
 backends go through ``qpsolvers`` (``initvals`` = the same warm start). ``shortcut=False`` calls the
 backend at every step (for comparison, or to use a particular backend's answer).
 
+Bounded solve time (``docs/reliability.md``, "The free QP, bounded")
+--------------------------------------------------------------------
+A 1 kHz loop needs every step within ~2 ms, whatever the input. With ``shortcut`` and ``polish``
+on, the default backend and DAQP installed (a dependency; not with ``exact_force``):
+
+* the Python active-set method after the compiled first solve has :data:`SHORTCUT_STEPS` primal
+  steps (was 3 k + 10: up to 6 ms on the humanoid when it then failed);
+* where it gives up (out of steps, or a working set it cannot solve) or X is rank deficient, the
+  ε-QP goes to DAQP's dual active set (:mod:`wbc.control.qp_daqp`: the exact ε-QP optimum and its
+  active set in O(k²) per limit change) instead of ProxSuite, then DAQP again with ε =
+  :data:`CONTINUATION_EPS` (the ε-QP tends to the lexicographic problem as ε → 0) from that set;
+  from its answer the exact method — :class:`~wbc.control.active_set.ActiveSet` (X of full rank,
+  :data:`POLISH_STEPS` steps, its answer certified) or
+  :func:`~wbc.control.polish.polish_lexicographic` (:data:`POLISH_ROUNDS` rounds and
+  :data:`POLISH_STEPS` steps; was 8 and 3 k + 10: up to 11 ms) — and no second run of the
+  shortcut's method on the same problem;
+* an answer no exact method settled on (the ε-QP's exact optimum by
+  :func:`~wbc.control.polish.polish_weighted`, or the backend's own) is ``solved`` only when
+  :func:`~wbc.control.polish.lexicographic_certificate` certifies it (KKT multipliers at
+  :data:`VERIFY_TOL`, the force error within 1e-8 of the optimum's by a Frank–Wolfe gap), else it
+  is a flagged fallback: ``status="max_iter"``, ``fallback=True``, the ε-QP's optimum (within the
+  limits) as torques and the reason in ``message`` — never an unflagged non-optimum. The ProxSuite
+  path (``shortcut=False``, or DAQP missing) applies the same certificate.
+
 Failures never give NaN torques
 -------------------------------
 Shape errors (a programming error) raise :class:`~wbc.exceptions.InvalidInputError`, as does a
@@ -210,13 +234,15 @@ installed) instead of running up to 3 k + 10 steps (``docs/reliability.md``, "Th
 bounded"). The pure-Python path and ``exact_force`` keep 3 k + 10."""
 
 POLISH_ROUNDS = 3
-"""Primal–dual rounds of :func:`~wbc.control.polish.polish_lexicographic` after a DAQP solve (from
-the ε-QP's exact active set it settles in one or two, or not at all)."""
+"""Primal–dual rounds of :func:`~wbc.control.polish.polish_lexicographic` with the shortcut on
+(after DAQP or ProxSuite; 8 with ``shortcut=False``): from the ε-QP's exact active set it settles
+in one or two, or not at all."""
 
 POLISH_STEPS = 6
-"""Primal steps of :func:`~wbc.control.polish.polish_lexicographic` after a DAQP solve (an SVD
-or KKT solve each, ~100 µs on the humanoid); past them the ε-QP's exact optimum is returned only
-if it passes the KKT check of the lexicographic problem (:data:`VERIFY_TOL`), else flagged."""
+"""Primal steps of :func:`~wbc.control.polish.polish_lexicographic` with the shortcut on (3 k + 10
+with ``shortcut=False``; an SVD or KKT solve each, ~100 µs on the humanoid), and of the second
+run of :class:`~wbc.control.active_set.ActiveSet` from DAQP's small-ε working set; past them the
+ε-QP's exact optimum is solved only if certified (:data:`VERIFY_TOL`), else flagged."""
 
 CONTINUATION_EPS = 1e-12
 """ε of the second DAQP solve where the exact polish did not settle from the ε-QP's answer,
