@@ -227,11 +227,14 @@ _MSG_TINY = (
 )
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
 
-SHORTCUT_STEPS = 8
+SHORTCUT_STEPS = 30
 """Primal steps of the shortcut's active-set method after the compiled first solve (one linear
-solve each, ~55 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP where
-installed) instead of running up to 3 k + 10 steps (``docs/reliability.md``, "The free QP,
-bounded"). The pure-Python path and ``exact_force`` keep 3 k + 10."""
+solve each, 50–100 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP
+where installed) instead of running up to 3 k + 10 steps (103 on the humanoid; a failed run cost
+up to 6 ms). On the fuzz the method settles within 37 rounds when it settles at all (p90 28), so
+30 keeps those steps exact and on this path (8 sent 1 % of the humanoid's steps to the slower
+bounded path: ``docs/reliability.md``, "The free QP, bounded"). The pure-Python path and
+``exact_force`` keep 3 k + 10."""
 
 POLISH_ROUNDS = 3
 """Primal–dual rounds of :func:`~wbc.control.polish.polish_lexicographic` with the shortcut on
@@ -761,6 +764,10 @@ class FreeQP(QPController, kind="free"):
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
                     out = solver.run(found, SHORTCUT_STEPS)
                     self._capped = solver.capped
+                    if out is not None and self._certify(pb, force, tau0, out[0]):
+                        # its own KKT test passed but the certificate does not (a rank decision
+                        # of the unreachable-force solve): the bounded path instead
+                        out, self._capped = None, True
         except (LinAlgError, ValueError):
             out = None
         if out is None:
