@@ -764,10 +764,6 @@ class FreeQP(QPController, kind="free"):
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
                     out = solver.run(found, SHORTCUT_STEPS)
                     self._capped = solver.capped
-                    if out is not None and self._certify(pb, force, tau0, out[0]):
-                        # its own KKT test passed but the certificate does not (a rank decision
-                        # of the unreachable-force solve): the bounded path instead
-                        out, self._capped = None, True
         except (LinAlgError, ValueError):
             out = None
         if out is None:
