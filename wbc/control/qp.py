@@ -232,8 +232,8 @@ SHORTCUT_STEPS = 30
 solve each, 50–100 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP
 where installed) instead of running up to 3 k + 10 steps (103 on the humanoid; a failed run cost
 up to 6 ms). On the fuzz the method settles within 37 rounds when it settles at all (p90 28), so
-30 keeps those steps exact and on this path (8 sent 1 % of the humanoid's steps to the slower
-bounded path: ``docs/reliability.md``, "The free QP, bounded"). The pure-Python path and
+30 keeps those steps exact and on this path (8 sent another 0.6 % of the humanoid's steps to the
+slower bounded path: ``docs/reliability.md``, "The free QP, bounded"). The pure-Python path and
 ``exact_force`` keep 3 k + 10."""
 
 POLISH_ROUNDS = 3
