@@ -130,7 +130,8 @@ on, the default backend and DAQP installed (a dependency; not with ``exact_force
   :data:`VERIFY_TOL`, the force error within 1e-8 of the optimum's by a Frank–Wolfe gap), else it
   is a flagged fallback: ``status="max_iter"``, ``fallback=True``, the ε-QP's optimum (within the
   limits) as torques and the reason in ``message`` — never an unflagged non-optimum. The ProxSuite
-  path (``shortcut=False``, or DAQP missing) applies the same certificate.
+  path (``shortcut=False``, or DAQP missing) applies the same certificate (not ``exact_force``,
+  where the ε-QP's optimum on P Γ = p is the problem's).
 
 Failures never give NaN torques
 -------------------------------
@@ -597,7 +598,7 @@ class FreeQP(QPController, kind="free"):
                 if out is not None:
                     z = out
                     polished = True
-                if not exact:
+                if not exact and not self.exact_force:
                     # no exact lexicographic method settled: the answer (the ε-QP's exact optimum
                     # or the backend's own) is solved only if multipliers certify its KKT
                     # conditions (``polish.lexicographic_certificate``), else a flagged fallback
@@ -881,8 +882,10 @@ class FreeQP(QPController, kind="free"):
             return out, True, ""
         z, zdual = z_eps, zdual_eps
         out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
-        if self.exact_force:  # the certificate is of the least-squares problem
-            why = "exact_force: no certificate of the equality-constrained problem"
+        if self.exact_force:
+            # (on P Γ = p the ε-QP's primary is constant: its optimum is the problem's; the
+            # certificate is of the least-squares problem, so the answer stays as before)
+            why = ""
         else:
             why = self._certify(pb, force, tau0, (z if out is None else out[0]) * sqp.sd)
         return (None if out is None else out[0]), False, why
