@@ -136,6 +136,7 @@ class ActiveSet:
         "_icn",
         "_tol1",
         "_phi",
+        "capped",
     )
 
     def __init__(self, pb, force, tau0, ideal, lim: TorqueLimits, exact: bool):
@@ -176,17 +177,20 @@ class ActiveSet:
         self.pb, self.ideal, self.tau0, self.lm, self.exact, self.force = (pb, ideal, tau0, lm, exact, force)
         self.lb, self.ub, self.lbt, self.ubt, self.xtol = (lim.lower, lim.upper, lim.lbt, lim.ubt, lim.xtol)
         self._P = self._phi = None
+        self.capped = False  # :meth:`run` gave up: out of steps, or a working set it cannot solve
 
     # ---------------------------------------------------------------- the method
     def run(self, side, max_steps: int):
         """(Γ, side, rounds) at the verified optimum from the working set ``side``, or None when
-        the primal phase has not converged in ``max_steps`` steps."""
+        the primal phase has not converged in ``max_steps`` steps or a working set's solve failed
+        (then :attr:`capped` is set: the method gave up on this problem)."""
         lb, ub, lbt, ubt = self.lb, self.ub, self.lbt, self.ubt
         rounds = 0
         for _ in range(PDAS_ROUNDS):
             rounds += 1
             out = self.solve(side)
             if out is None:
+                self.capped = True
                 return None
             x, a, wrong, _ = out
             up = (x > ubt).nonzero()[0]
@@ -208,6 +212,7 @@ class ActiveSet:
             rounds += 1
             out = self.solve(side)
             if out is None:
+                self.capped = True
                 return None
             xt, a, wrong, rank = out
             # ratio test over all torques (held ones do not move: xt = x = their limit)
@@ -228,6 +233,7 @@ class ActiveSet:
             if wrong is None:
                 return self._done(x, side, rounds)
             side[a[int(rank.argmax())]] = 0  # release the worst
+        self.capped = True
         return None
 
     def _done(self, x, side, rounds):

@@ -15,7 +15,9 @@ from scipy.linalg.lapack import dgesv, dposv
 
 
 # ---------------------------------------------------------------------- polish (exact KKT)
-def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False, max_steps=None):
+def polish_lexicographic(
+    P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False, max_steps=None, pd_rounds: int = 8
+):
     """Exact lexicographic optimum, by an active-set method started at the backend's answer.
 
     Problem (scaled): first minimise f₁ = ½ ‖P x − p‖² over the box, then, among its
@@ -35,8 +37,8 @@ def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False
     of the most wrong-sign multiplier (primary ones first). Each step decreases the objective
     lexicographically, so it does not cycle (barring exact ties).
 
-    Returns the optimal x, or None when it does not terminate within ``max_steps`` (or, with
-    ``exact``, when the force error is not zero).
+    Returns the optimal x, or None when it does not terminate within ``pd_rounds`` rounds and
+    ``max_steps`` steps (default 3 n + 10; or, with ``exact``, when the force error is not zero).
     """
     n = x.size
     scale = float(abs(x).max())
@@ -65,7 +67,7 @@ def polish_lexicographic(P, p, H2, g2, lb, ub, x, zdual, ideal_z, *, exact=False
 
     # phase 1: primal–dual active set
     hi, lo = hi0.copy(), lo0.copy()
-    for _ in range(8):
+    for _ in range(pd_rounds):
         xb = np.where(hi, ub, lb)
         ws = _lex_working_set(P, p, H2, g2, xb, hi, lo, ideal_z, tols)
         if ws is None:
@@ -326,3 +328,87 @@ def kkt_solve(H, g, Aeq, beq, f, a, xs):
     if not np.isfinite(sol).all() or float(abs(Aeq @ xs - beq).max()) > eq_tol:
         return None
     return xs, sol[nf:]
+
+
+# ---------------------------------------------------------------------- a certificate (cheap)
+def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float, gap_tol: float = 1e-8) -> str:
+    """Why x is not a KKT point of the lexicographic problem of :func:`polish_lexicographic` at
+    the relative tolerance ``tol``, or "" when explicit multipliers certify that it is.
+
+    The bounded path's check (:mod:`wbc.control.qp`) of an answer no exact method settled on, on
+    the torques (the residuals relative to the scales of ``Solution.check``),
+    in O(k m²) instead of the bounded least-squares fits of
+    :func:`wbc.control.optimality.lexicographic_kkt` (and without loading ``scipy.optimize``).
+    The multipliers are chosen, not fitted, so it is at least as strict: level 1, the primary
+    gradient P_iᵀ (P x − p) is zero (to ``tol`` of its scale) on the free torques and points out
+    of the box on the held ones; those it holds strictly stay fixed; level 2, ν is the
+    least-squares multiplier of the force rows, whose secondary gradient ∇f₂ + Pᵀ ν must then
+    vanish on the free torques, and on the held torques the primary does not hold point out of
+    the box. And the
+    force error: f₁(x) − min f₁ is at most the Frank–Wolfe gap −Σᵢ min(g₁ᵢ (lᵢ − xᵢ), g₁ᵢ (uᵢ − xᵢ))
+    (f₁ convex), which must be at most ``gap_tol`` × f₁(x) (1e-8: the force error within 5e-9 of
+    the optimum's, relative) or at rounding level (1e-12 of ‖p‖² and of the primary's scale) —
+    the relative residuals alone do not bound it along the weak directions of P (near a singular
+    pose). Level 2's multipliers are least squares over P's rows and the held torques, with the
+    rank cut of ``Solution.check`` (1e-12 of the largest singular value).
+    """
+    scale = max(float(abs(x).max(initial=0.0)), 1e-300)
+    near = 1e-9 * max(scale, float(abs(np.concatenate((lb[lb > -np.inf], ub[ub < np.inf]))).max(initial=0.0)))
+    at_up = x >= ub - near
+    at_lo = (x <= lb + near) & ~at_up
+    sign = np.where(at_up, 1.0, np.where(at_lo, -1.0, 0.0))
+    free = sign == 0.0
+    r = P @ x - p
+    g1 = P.T @ r
+    scale1 = max(_row_sum(P.T @ P) * scale, float(abs(P.T @ p).max(initial=0.0)), 1e-300)
+    t1 = tol * scale1
+    if free.any() and float(abs(g1[free]).max()) > t1:
+        return f"primary gradient {float(abs(g1[free]).max()) / scale1:.3g} on a free torque"
+    out1 = -sign * g1  # > 0: the primary pushes the held torque against its limit
+    if (out1[~free] < -t1).any():
+        return "a primary multiplier of the wrong sign"
+    # the Frank–Wolfe gap: f₁(x) − min f₁ ≤ −Σᵢ min(g₁ᵢ (lᵢ − xᵢ), g₁ᵢ (uᵢ − xᵢ)) (convexity),
+    # a bound on the force error still to gain that the relative residuals above do not give
+    # along the weak directions of P (a singular pose: X rank deficient)
+    with np.errstate(invalid="ignore"):
+        drop = np.minimum(g1 * (lb - x), g1 * (ub - x))
+    drop = drop[np.isfinite(drop)]
+    f1 = 0.5 * float(r @ r)
+    fw = -float(drop.sum()) if drop.size else 0.0
+    if fw > max(gap_tol * f1, 1e-12 * max(float(p @ p), scale1 * scale), 1e-300):  # (rounding)
+        return f"the force error may still drop by {fw:.3g} (of {f1:.3g}; Frank–Wolfe gap)"
+    fixed = out1 > t1
+    # level 2: ∇f₂ + Pᵀ ν + Σ μᵢ eᵢ = 0 over the held torques (μ free where the primary holds the
+    # torque, of the sign that pushes against the limit elsewhere); ν, μ the least-squares
+    # multipliers with the rank cut of ``Solution.check`` (1e-12 of the largest singular value)
+    g2x = H2 @ x + g2
+    held = np.flatnonzero(~free)
+    scale2 = max(_row_sum(H2) * scale, float(abs(g2).max(initial=0.0)), 1e-300)
+    t2 = tol * scale2
+    weak = held[~fixed[held]]
+    cols = list(held)
+    m = P.shape[0]
+    for _ in range(weak.size + 1):
+        # least squares over [Pᵀ, e_cols]; a weak held torque of the wrong sign leaves the
+        # columns (its multiplier 0: its gradient must then vanish), the worst first
+        a = np.hstack((P.T, np.eye(x.size)[:, cols]))
+        u, sv, vt = np.linalg.svd(a, full_matrices=False)
+        keep = sv > 1e-12 * sv[0] if sv.size and sv[0] > 0.0 else np.zeros(sv.size, dtype=bool)
+        coef = vt[keep].T @ ((u[:, keep].T @ -g2x) / sv[keep])
+        res = g2x + a @ coef
+        mu = coef[m:]
+        idx = np.asarray(cols, dtype=int)
+        bad = np.flatnonzero(np.isin(idx, weak) & (sign[idx] * mu < -t2))
+        if not bad.size:
+            break
+        cols.pop(int(bad[np.argmin(sign[idx[bad]] * mu[bad])]))
+    else:
+        return "a secondary multiplier of the wrong sign"
+    if float(abs(res).max(initial=0.0)) > t2:
+        return f"secondary gradient {float(abs(res).max()) / scale2:.3g} left by the multipliers"
+    return ""
+
+
+def _row_sum(a) -> float:
+    """‖a‖∞ of a matrix (the largest absolute row sum), the scale of the KKT check's residuals."""
+    return float(np.abs(a).sum(axis=1).max(initial=0.0))

@@ -108,6 +108,31 @@ passed to ``solve(x, y, z)``, so z = None). Other
 backends go through ``qpsolvers`` (``initvals`` = the same warm start). ``shortcut=False`` calls the
 backend at every step (for comparison, or to use a particular backend's answer).
 
+Bounded solve time (``docs/reliability.md``, "The free QP, bounded")
+--------------------------------------------------------------------
+A 1 kHz loop needs every step within ~2 ms, whatever the input. With ``shortcut`` and ``polish``
+on, the default backend and DAQP installed (a dependency; not with ``exact_force``):
+
+* the Python active-set method after the compiled first solve has :data:`SHORTCUT_STEPS` primal
+  steps (was 3 k + 10: up to 6 ms on the humanoid when it then failed);
+* where it gives up (out of steps, or a working set it cannot solve) or X is rank deficient, the
+  ε-QP goes to DAQP's dual active set (:mod:`wbc.control.qp_daqp`: the exact ε-QP optimum and its
+  active set in O(k²) per limit change) instead of ProxSuite, then DAQP again with ε =
+  :data:`CONTINUATION_EPS` (the ε-QP tends to the lexicographic problem as ε → 0) from that set;
+  from its answer the exact method — :class:`~wbc.control.active_set.ActiveSet` (X of full rank,
+  :data:`POLISH_STEPS` steps, its answer certified) or
+  :func:`~wbc.control.polish.polish_lexicographic` (:data:`POLISH_ROUNDS` rounds and
+  :data:`POLISH_STEPS` steps; was 8 and 3 k + 10: up to 11 ms) — and no second run of the
+  shortcut's method on the same problem;
+* an answer no exact method settled on (the ε-QP's exact optimum by
+  :func:`~wbc.control.polish.polish_weighted`, or the backend's own) is ``solved`` only when
+  :func:`~wbc.control.polish.lexicographic_certificate` certifies it (KKT multipliers at
+  :data:`VERIFY_TOL`, the force error within 1e-8 of the optimum's by a Frank–Wolfe gap), else it
+  is a flagged fallback: ``status="max_iter"``, ``fallback=True``, the ε-QP's optimum (within the
+  limits) as torques and the reason in ``message`` — never an unflagged non-optimum. The ProxSuite
+  path (``shortcut=False``, or DAQP missing) applies the same certificate (not ``exact_force``,
+  where the ε-QP's optimum on P Γ = p is the problem's).
+
 Failures never give NaN torques
 -------------------------------
 Shape errors (a programming error) raise :class:`~wbc.exceptions.InvalidInputError`, as does a
@@ -138,12 +163,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import LinAlgError
 
+from wbc.control import qp_daqp
 from wbc.control import solution as _st
 from wbc.control.active_set import ActiveSet, TorqueLimits, first_solve
 from wbc.control.contact_qp import ContactQP, ContactQPController  # noqa: F401  (re-exported)
 from wbc.control.mappings import ideal_from_gram
 from wbc.control.optimality import UnstatedProblem
-from wbc.control.polish import polish_lexicographic, polish_weighted
+from wbc.control.polish import lexicographic_certificate, polish_lexicographic, polish_weighted
 from wbc.control.qp_backends import (
     BIG,
     NATIVE_SOLVER,
@@ -201,6 +227,35 @@ _MSG_TINY = (
     "backend not called)"
 )
 _MSG_ACTIVE_SET = "exact optimum of the warm-started active-set method, KKT verified (backend not called)"
+
+SHORTCUT_STEPS = 30
+"""Primal steps of the shortcut's active-set method after the compiled first solve (one linear
+solve each, 50–100 µs on the 31-torque humanoid): past them the step goes to the backend (DAQP
+where installed) instead of running up to 3 k + 10 steps (103 on the humanoid; a failed run cost
+up to 6 ms). On the fuzz the method settles within 37 rounds when it settles at all (p90 28), so
+30 keeps those steps exact and on this path (8 sent another 0.6 % of the humanoid's steps to the
+slower bounded path: ``docs/reliability.md``, "The free QP, bounded"). The pure-Python path and
+``exact_force`` keep 3 k + 10."""
+
+POLISH_ROUNDS = 3
+"""Primal–dual rounds of :func:`~wbc.control.polish.polish_lexicographic` with the shortcut on
+(after DAQP or ProxSuite; 8 with ``shortcut=False``): from the ε-QP's exact active set it settles
+in one or two, or not at all."""
+
+POLISH_STEPS = 6
+"""Primal steps of :func:`~wbc.control.polish.polish_lexicographic` with the shortcut on (3 k + 10
+with ``shortcut=False``; an SVD or KKT solve each, ~100 µs on the humanoid), and of the second
+run of :class:`~wbc.control.active_set.ActiveSet` from DAQP's small-ε working set; past them the
+ε-QP's exact optimum is solved only if certified (:data:`VERIFY_TOL`), else flagged."""
+
+CONTINUATION_EPS = 1e-12
+"""ε of the second DAQP solve where the exact polish did not settle from the ε-QP's answer,
+relative to the scaled primary's largest diagonal entry."""
+
+VERIFY_TOL = 1e-6
+"""Relative tolerance of the KKT certificate (:func:`~wbc.control.polish.lexicographic_certificate`)
+an answer must pass to be reported solved when no exact lexicographic method settled on it (the
+ε-QP's optimum, or the backend's answer); else it is a flagged fallback."""
 
 
 class FreeQP(QPController, kind="free"):
@@ -279,6 +334,8 @@ class FreeQP(QPController, kind="free"):
         if self._qpsolvers is not None:
             errors += (self._qpsolvers.QPError,) if hasattr(self._qpsolvers, "QPError") else ()
         self._backend_errors = errors
+        if self.shortcut and self.polish and self._qpsolvers is None:
+            qp_daqp.available()  # import DAQP now, not in the first step that needs it
 
     # ------------------------------------------------------------------ limits
     def set_torque_limits(self, limits) -> None:
@@ -343,6 +400,7 @@ class FreeQP(QPController, kind="free"):
         """
         start = time.perf_counter()
         self._as = None
+        self._capped = False
         q, v, force, tau0, bad = self._inputs(q, v, force_desired, tau0, terms)
         if bad is not None and bad[0][1]:  # no configuration: nothing can be computed
             return self._invalid(start, force, np.zeros(self._km[0]), None, bad, q_ok=False)
@@ -380,6 +438,20 @@ class FreeQP(QPController, kind="free"):
                 pb.overflow = (ideal / top, top)
                 return self._too_large(start, force, tau0, pb, t, q, v)
         return self._with_backend(start, pb, t, q, v, force, tau0, ideal)
+
+    def _bounded(self, pb) -> bool:
+        """Whether this step's ε-QP goes to DAQP (:mod:`wbc.control.qp_daqp`): with the
+        shortcut, the polish and the default backend, not ``exact_force``, DAQP installed, and
+        either X rank deficient (no shortcut: ProxSuite and the polish were the slow path) or the
+        shortcut's active-set method out of steps (:data:`SHORTCUT_STEPS`)."""
+        return (
+            self.shortcut
+            and self.polish
+            and self._qpsolvers is None
+            and not self.exact_force
+            and (pb.damped or self._capped)
+            and qp_daqp.available()
+        )
 
     def _stated(self, pb: ReducedProblem, force: np.ndarray, tau0) -> LexicographicProblem:
         """The step's problem, kept by its result for :meth:`Solution.check` (``force`` is the
@@ -501,25 +573,50 @@ class FreeQP(QPController, kind="free"):
         k, m = self._km
         lower, upper = self.torque_lower, self.torque_upper
         sqp = scaled_qp(pb, force, tau0, ideal, lower, upper, self.exact_force)
-        res = self._call_backend(sqp)
+        bounded = self._bounded(pb)
+        res = None
+        if bounded:
+            res = qp_daqp.solve_box(sqp, self._side)
+            if res is not None and res.status != _st.SOLVED:
+                res = None  # ProxSuite instead
+        if res is None:
+            bounded = False
+            res = self._call_backend(sqp)
         status = res.status
         message = res.message
-        polished = False
+        polished = exact = False
+        fallback = False
         if status == _st.SOLVED and (res.x is None or not np.all(np.isfinite(res.x))):
             status, message = _st.SOLVER_ERROR, "the backend reported success but no finite x"
         if status == _st.SOLVED:
             z = res.x
             if self.polish:
                 try:
-                    out = self._polish(pb, force, tau0, ideal, sqp, z, res.z)
-                except (LinAlgError, ValueError):
-                    out = None  # keep the backend's answer
+                    out, exact, why = self._polish(pb, force, tau0, ideal, sqp, z, res.z, self.shortcut)
+                except (LinAlgError, ValueError) as exc:
+                    out, exact, why = None, False, f"the polish failed ({type(exc).__name__})"
                 if out is not None:
                     z = out
                     polished = True
+                if not exact and not self.exact_force:
+                    # no exact lexicographic method settled: the answer (the ε-QP's exact optimum
+                    # or the backend's own) is solved only if multipliers certify its KKT
+                    # conditions (``polish.lexicographic_certificate``), else a flagged fallback
+                    what = "the exact optimum of the ε-QP" if polished else "the backend's answer"
+                    if not why:
+                        message = (
+                            f"{what}: KKT conditions of the lexicographic problem certified to "
+                            f"{VERIFY_TOL:g} (the exact polish found no working set within its steps)"
+                        )
+                    else:
+                        status, fallback = _st.MAX_ITER, True
+                        message = (
+                            f"the exact lexicographic polish did not settle within its steps and "
+                            f"{what} is not certified optimal ({why}); fallback: {what}, within "
+                            "the limits"
+                        )
             tau = np.minimum(np.maximum(z * sqp.sd, lower), upper)
             active = self._limit_data(lower, upper).at_limits(tau)
-            fallback = False
             side = np.zeros(k, dtype=np.int8)
             ta = tau.take(active)
             side[active] = np.where(upper.take(active) - ta <= ta - lower.take(active), 1, -1)
@@ -666,7 +763,8 @@ class FreeQP(QPController, kind="free"):
                     if found is None:
                         found = self._first_working_set(ideal, lim)
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, False)
-                    out = solver.run(found, 3 * found.size + 10)
+                    out = solver.run(found, SHORTCUT_STEPS)
+                    self._capped = solver.capped
         except (LinAlgError, ValueError):
             out = None
         if out is None:
@@ -677,18 +775,23 @@ class FreeQP(QPController, kind="free"):
         self._side_ideal = ideal
         return tau, rounds
 
-    def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual):
-        """The backend's answer refined to the exact lexicographic optimum (module docstring).
+    def _polish(self, pb, force, tau0, ideal, sqp: ScaledQP, z, zdual, bounded=False):
+        """(z, exact, why): the backend's answer refined to the exact lexicographic optimum
+        (module docstring), ``exact`` True; or the exact optimum of the ε-QP, ``exact`` False; or
+        None (the backend's answer is used as it is), ``exact`` False. ``why`` is "" when the
+        answer is exact or certified by :func:`~wbc.control.polish.lexicographic_certificate`
+        (:data:`VERIFY_TOL`), else why it is not (the caller flags it).
 
         First the active-set method of :class:`~wbc.control.active_set.ActiveSet` from the
         backend's active set (the primary force error minimised exactly, then the secondary term
-        among the torques of that optimal force); then, if it has not converged or X is rank
-        deficient, the scaled lexicographic active-set polish
-        (:func:`~wbc.control.polish.polish_lexicographic`); if it finds no verified active set,
-        the exact optimum of the ε-QP itself (:func:`~wbc.control.polish.polish_weighted`); if
-        neither, None (the backend's answer is used as it is).
+        among the torques of that optimal force) — not when the shortcut's run of it used up its
+        steps on this problem; then, if it has not converged or X is rank deficient, the scaled
+        lexicographic active-set polish (:func:`~wbc.control.polish.polish_lexicographic`,
+        :data:`POLISH_ROUNDS` and :data:`POLISH_STEPS` with the shortcut on, ``bounded``); if it finds no
+        verified active set, the exact optimum of the ε-QP itself
+        (:func:`~wbc.control.polish.polish_weighted`).
         """
-        if not pb.damped:
+        if not pb.damped and not self._capped:
             # the active-set method (:class:`~wbc.control.active_set.ActiveSet`) from the backend's active set
             try:
                 lim = self._limit_data(self.torque_lower, self.torque_upper)
@@ -704,7 +807,7 @@ class FreeQP(QPController, kind="free"):
                 if not side.any() and not (ideal > lim.ubt).any() and not (ideal < lim.lbt).any():
                     # no limit held and the ideal torques within the limits: they are the
                     # optimum (what the active-set method returns from an empty working set)
-                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd
+                    return np.minimum(np.maximum(ideal, lim.lower), lim.upper) / sqp.sd, True, ""
                 solver = self._as
                 if solver is None:
                     solver = self._as = ActiveSet(pb, force, tau0, ideal, lim, self.exact_force)
@@ -712,12 +815,12 @@ class FreeQP(QPController, kind="free"):
             except (LinAlgError, ValueError):
                 out = None
             if out is not None:
-                return out[0] / sqp.sd
+                return out[0] / sqp.sd, True, ""
         ideal_z = None if pb.damped else ideal / sqp.sd
         try:
             P, p = pb.P, pb.p(force)
         except LinAlgError:
-            return None
+            return None, False, "the primary's matrices could not be formed"
         d, c = sqp.d, sqp.c
         H2, g2 = pb.secondary(tau0)
         H2 = H2 * d
@@ -727,13 +830,73 @@ class FreeQP(QPController, kind="free"):
         if top > 0.0:
             H2 /= top
             g2 /= top
-        out = polish_lexicographic(
-            P * d, p / c, H2, g2, sqp.lb, sqp.ub, z, zdual, ideal_z, exact=self.exact_force
-        )
-        if out is None:
-            out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
-            out = None if out is None else out[0]
-        return out
+        Ps, ps = P * d, p / c
+        out = None
+        z_eps, zdual_eps = z, zdual  # the backend's answer (of the ε-QP)
+        if bounded and qp_daqp.available() and not self.exact_force:
+            # DAQP again with a far smaller ε (CONTINUATION_EPS of the primary's scale; the ε-QP
+            # tends to the lexicographic problem as ε → 0, and its active set with it),
+            # warm-started with the backend's active set, then the exact polish from its answer
+            side = np.zeros(z.size, dtype=np.int8)
+            if zdual is not None:
+                side[zdual > 0.0] = 1
+                side[zdual < 0.0] = -1
+            Hc = Ps.T @ Ps
+            e = CONTINUATION_EPS * max(float(Hc.diagonal().max()), 1e-300)
+            Hc += e * H2
+            gc = -(Ps.T @ ps)
+            gc += e * g2
+            res = qp_daqp.solve_box(sqp, side, Hc, gc)
+            if res is not None and res.x is not None:
+                z, zdual = res.x, res.z
+                solver = self._as
+                if not pb.damped and solver is not None:
+                    # the shortcut gave up on this problem from the ε-QP's working set: its method
+                    # again (a round costs half a polish step) from this one, a few steps
+                    side[:] = 0
+                    side[(zdual > 0.0) & (sqp.ub < np.inf)] = 1
+                    side[(zdual < 0.0) & (sqp.lb > -np.inf)] = -1
+                    try:
+                        done = solver.run(side, POLISH_STEPS)
+                    except (LinAlgError, ValueError):
+                        done = None
+                    if done is not None and not self._certify(pb, force, tau0, done[0]):
+                        return done[0] / sqp.sd, True, ""
+                    out = None
+        if out is None and (pb.damped or self._as is None or not bounded):
+            out = polish_lexicographic(
+                Ps,
+                ps,
+                H2,
+                g2,
+                sqp.lb,
+                sqp.ub,
+                z,
+                zdual,
+                ideal_z,
+                exact=self.exact_force,
+                max_steps=POLISH_STEPS if bounded else None,
+                pd_rounds=POLISH_ROUNDS if bounded else 8,
+            )
+        if out is not None:
+            return out, True, ""
+        z, zdual = z_eps, zdual_eps
+        out = polish_weighted(sqp.H, sqp.g, sqp.lb, sqp.ub, sqp.Aeq, sqp.beq, z, zdual, ideal_z)
+        if self.exact_force:
+            # (on P Γ = p the ε-QP's primary is constant: its optimum is the problem's; the
+            # certificate is of the least-squares problem, so the answer stays as before)
+            why = ""
+        else:
+            why = self._certify(pb, force, tau0, (z if out is None else out[0]) * sqp.sd)
+        return (None if out is None else out[0]), False, why
+
+    def _certify(self, pb, force, tau0, tau) -> str:
+        """ "" when :func:`~wbc.control.polish.lexicographic_certificate` certifies Γ (clipped into
+        the limits) at :data:`VERIFY_TOL`, else why not."""
+        lim = self._limit_data(self.torque_lower, self.torque_upper)
+        tau = np.minimum(np.maximum(tau, lim.lower), lim.upper)
+        H2, g2 = pb.secondary(tau0)
+        return lexicographic_certificate(pb.P, pb.p(force), H2, g2, lim.lower, lim.upper, tau, VERIFY_TOL)
 
     # ------------------------------------------------------------------ backends
     def _solve_proxsuite(self, sqp: ScaledQP) -> BackendResult:
