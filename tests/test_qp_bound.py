@@ -295,12 +295,6 @@ def test_the_slow_fuzz_inputs_take_the_bounded_path(entry):
         assert sol.status in ("max_iter", "invalid_input") and "fallback" in sol.message
         return
     assert sol.status == "solved"
-    if sol.solver_status == "active_set" and not sol.is_optimal(1e-6):
-        # replayed on a fresh controller, two humanoid inputs are settled by the shortcut's
-        # ActiveSet.run, whose own KKT test accepts an answer Solution.check refuses (secondary
-        # dual residual 0.02–0.06) — as on main: an issue of the active-set method, not of the
-        # bounded path (docs/reliability.md, "The free QP, bounded")
-        pytest.xfail("known: ActiveSet.run accepts a non-optimal answer here (also before)")
     assert sol.is_optimal(1e-6), sol.check(1e-6)
     top = float(np.abs(x.force).max())
     if 1e-6 < top < 1e8 and well_posed(robot, x.q, template.task):
