@@ -91,6 +91,12 @@ class ContactController(Controller):
         self.posture = None if posture is None else robot.check_configuration(posture)
         if self.null_stiffness > 0 and self.posture is None:
             raise InvalidInputError("null_stiffness > 0 needs the posture (configuration) to return to")
+        # controllers with the same gains and posture share the posture torques of a step
+        self._posture_key = (
+            self.null_damping,
+            self.null_stiffness,
+            None if self.posture is None else self.posture.tobytes(),
+        )
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         # rows in N: violation = max(0, max((b − C λ) · scale))
@@ -108,10 +114,19 @@ class ContactController(Controller):
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
         if self.null_damping == 0.0 and self.null_stiffness == 0.0:
             return None
+        ct = self.shared(terms)  # the terms of this state (q, v)
+        cached = ct.__dict__.get("_tau0")  # another controller's, with the same gains and posture
+        if cached is not None and cached[1] == self._posture_key and np.array_equal(cached[0], v):
+            return cached[2].copy()
         qdd = -self.null_damping * v
         if self.null_stiffness > 0.0:
             qdd = qdd - self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)
-        ct = self.shared(terms)
+        tau0 = self._posture_torques(ct, terms, qdd)
+        if tau0 is not None:
+            ct.__dict__["_tau0"] = (np.array(v, dtype=float), self._posture_key, tau0.copy())
+        return tau0
+
+    def _posture_torques(self, ct, terms: TaskTerms, qdd: np.ndarray) -> np.ndarray | None:
         compiled = ct.__dict__.get("_cfused")
         if compiled is not None:  # the same solve in the compiled contact core
             return compiled.posture(np.ascontiguousarray(qdd, dtype=float), POSTURE_RIDGE)

@@ -227,6 +227,15 @@ class ContactPlant(Plant):
         self._forces = np.full(self.nc, np.nan)
         self._capture = False
         self._q = q0.copy()
+        # (q, contact frame placements) of the first solve of the last step: its forward pass
+        # placed the contact frames (RigidConstraintData.oMc1), so the drift at q needs no other
+        self._placed: tuple[np.ndarray, list] | None = None
+        # per contact: its rows of λ and its cone (C, b, row scale), for cone_violation
+        self._cones = []
+        col = 0
+        for c in self.contacts:
+            self._cones.append((slice(col, col + c.dim), *c._cached_rows()))
+            col += c.dim
 
     # ------------------------------------------------------------------ dynamics
     def _check_rank(self, q: np.ndarray, where: str) -> None:
@@ -261,6 +270,8 @@ class ContactPlant(Plant):
         if self._capture:
             self._forces = lam
             self._capture = False
+            if self.contacts:
+                self._placed = (q.copy(), [cd.oMc1.copy() for cd in self._datas])
         return a
 
     def step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,11 +304,12 @@ class ContactPlant(Plant):
         the last step, N (0: inside; the plant holds the contacts anyway; NaN before a step)."""
         if not self.contacts:
             return 0.0
-        out, col = 0.0, 0
-        for c in self.contacts:
-            out = max(out, c.violation(self._forces[col : col + c.dim]))
-            col += c.dim
-        return out if np.isfinite(self._forces).all() else float("nan")
+        lam = self._forces
+        out = 0.0
+        for rows, cmat, lower, scale in self._cones:  # Contact.violation of each contact's rows
+            if cmat.shape[0]:
+                out = max(out, float(max(((lower - cmat @ lam[rows]) * scale).max(), 0.0)))
+        return out if np.isfinite(lam).all() else float("nan")
 
     # ------------------------------------------------------------------ drift
     def drift(self, q: np.ndarray | None = None) -> np.ndarray:
@@ -305,10 +317,14 @@ class ContactPlant(Plant):
         (default: the state after the last step, q0 before). A point contact's rotation is free and
         reported as 0."""
         q = self._q if q is None else q
-        pin.forwardKinematics(self.model, self._kin, q)  # (only the contact frames are placed)
+        placed = self._placed
+        if placed is not None and np.array_equal(placed[0], q):
+            frames = placed[1]
+        else:
+            pin.forwardKinematics(self.model, self._kin, q)  # (only the contact frames are placed)
+            frames = [pin.updateFramePlacement(self.model, self._kin, fid) for fid in self._fids]
         out = np.zeros((len(self.contacts), 2))
-        for i, (c, fid, anchor) in enumerate(zip(self.contacts, self._fids, self.anchors, strict=True)):
-            oMf = pin.updateFramePlacement(self.model, self._kin, fid)
+        for i, (c, oMf, anchor) in enumerate(zip(self.contacts, frames, self.anchors, strict=True)):
             out[i, 0] = math.dist(oMf.translation, anchor.translation)
             if c.kind != "point":
                 out[i, 1] = np.linalg.norm(pin.log3(anchor.rotation.T @ oMf.rotation))
