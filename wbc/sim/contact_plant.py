@@ -227,9 +227,7 @@ class ContactPlant(Plant):
         self._forces = np.full(self.nc, np.nan)
         self._capture = False
         self._q = q0.copy()
-        # (q, contact frame placements) of the first solve of the last step: its forward pass
-        # placed the contact frames (RigidConstraintData.oMc1), so the drift at q needs no other
-        self._placed: tuple[np.ndarray, list] | None = None
+        self._anchor_t = [a.translation for a in self.anchors]
         # per contact: its rows of λ and its cone (C, b, row scale), for cone_violation
         self._cones = []
         col = 0
@@ -270,8 +268,6 @@ class ContactPlant(Plant):
         if self._capture:
             self._forces = lam
             self._capture = False
-            if self.contacts:
-                self._placed = (q.copy(), [cd.oMc1.copy() for cd in self._datas])
         return a
 
     def step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -317,17 +313,25 @@ class ContactPlant(Plant):
         (default: the state after the last step, q0 before). A point contact's rotation is free and
         reported as 0."""
         q = self._q if q is None else q
-        placed = self._placed
-        if placed is not None and np.array_equal(placed[0], q):
-            frames = placed[1]
-        else:
-            pin.forwardKinematics(self.model, self._kin, q)  # (only the contact frames are placed)
-            frames = [pin.updateFramePlacement(self.model, self._kin, fid) for fid in self._fids]
+        pin.forwardKinematics(self.model, self._kin, q)  # (only the contact frames are placed)
         out = np.zeros((len(self.contacts), 2))
-        for i, (c, oMf, anchor) in enumerate(zip(self.contacts, frames, self.anchors, strict=True)):
+        for i, (c, fid, anchor) in enumerate(zip(self.contacts, self._fids, self.anchors, strict=True)):
+            oMf = pin.updateFramePlacement(self.model, self._kin, fid)
             out[i, 0] = math.dist(oMf.translation, anchor.translation)
             if c.kind != "point":
                 out[i, 1] = np.linalg.norm(pin.log3(anchor.rotation.T @ oMf.rotation))
+        return out
+
+    def _position_drift_max(self, q: np.ndarray) -> float:
+        """The largest position drift of the contacts at q, m (``constraint_error(q)[0]``)."""
+        model, kin = self.model, self._kin
+        pin.forwardKinematics(model, kin, q)
+        update, dist = pin.updateFramePlacement, math.dist
+        out = 0.0
+        for fid, anchor in zip(self._fids, self._anchor_t, strict=True):
+            d = dist(update(model, kin, fid).translation, anchor)
+            if d > out or d != d:
+                out = d
         return out
 
     def constraint_error(self, q: np.ndarray | None = None) -> tuple[float, float]:

@@ -239,7 +239,8 @@ class _MetricsAccumulator:
         for row in self.normal_rows:
             if lam[row] < m.contact_normal_force_min:
                 m.contact_normal_force_min = float(lam[row])
-        drift = plant.constraint_error(q)[0]
+        fast = getattr(plant, "_position_drift_max", None)
+        drift = fast(q) if fast is not None else plant.constraint_error(q)[0]
         if drift > m.contact_drift_max:
             m.contact_drift_max = drift
         if z0 is not None:
