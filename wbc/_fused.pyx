@@ -1633,6 +1633,40 @@ def contact_core(FusedCore fc not None, jacobian, jc, h, drift, dict cache not N
 
 
 
+# ------------------------------------------------------------------------------ the plant's RK4
+def dexpinv(theta, xi, lie):
+    """ξ + ½ [Θ, ξ] + 1/12 [Θ, [Θ, ξ]] on the free-flyer blocks starting at the indices ``lie``, ξ
+    elsewhere (a new array): ``wbc.sim.plant.Plant._dexpinv``, the same operations in the same
+    order. ``theta`` and ``xi``: 1-D float64 of the same size."""
+    cdef const double[::1] th = theta
+    cdef const double[::1] x = xi
+    if th.shape[0] != x.shape[0]:
+        raise ValueError("dexpinv: theta and xi must have the same size")
+    out = np.array(xi, dtype=np.float64, copy=True)
+    cdef double[::1] o = out
+    cdef Py_ssize_t i, n = x.shape[0]
+    cdef double mv0, mv1, mv2, mw0, mw1, mw2, nv0, nv1, nv2, nw0, nw1, nw2
+    cdef double a0, a1, a2, a3, a4, a5
+    for i in lie:
+        if i < 0 or i + 6 > n:
+            raise ValueError("dexpinv: a free-flyer block outside the vector")
+        mv0, mv1, mv2, mw0, mw1, mw2 = th[i], th[i + 1], th[i + 2], th[i + 3], th[i + 4], th[i + 5]
+        nv0, nv1, nv2, nw0, nw1, nw2 = x[i], x[i + 1], x[i + 2], x[i + 3], x[i + 4], x[i + 5]
+        a0 = mw1 * nv2 - mw2 * nv1 + mv1 * nw2 - mv2 * nw1
+        a1 = mw2 * nv0 - mw0 * nv2 + mv2 * nw0 - mv0 * nw2
+        a2 = mw0 * nv1 - mw1 * nv0 + mv0 * nw1 - mv1 * nw0
+        a3 = mw1 * nw2 - mw2 * nw1
+        a4 = mw2 * nw0 - mw0 * nw2
+        a5 = mw0 * nw1 - mw1 * nw0
+        o[i] = nv0 + 0.5 * a0 + (mw1 * a2 - mw2 * a1 + mv1 * a5 - mv2 * a4) / 12.0
+        o[i + 1] = nv1 + 0.5 * a1 + (mw2 * a0 - mw0 * a2 + mv2 * a3 - mv0 * a5) / 12.0
+        o[i + 2] = nv2 + 0.5 * a2 + (mw0 * a1 - mw1 * a0 + mv0 * a4 - mv1 * a3) / 12.0
+        o[i + 3] = nw0 + 0.5 * a3 + (mw1 * a5 - mw2 * a4) / 12.0
+        o[i + 4] = nw1 + 0.5 * a4 + (mw2 * a3 - mw0 * a5) / 12.0
+        o[i + 5] = nw2 + 0.5 * a5 + (mw0 * a4 - mw1 * a3) / 12.0
+    return out
+
+
 # ------------------------------------------------------------------------------ the QP's first solve
 # the box-constrained QP of the ``qp`` controller and its lexicographic first solve
 include "_fused_box.pxi"

@@ -36,6 +36,7 @@ from wbc.model.contacts import as_contacts, cone_row_scale, stacked_cone
 from wbc.model.robot import Robot
 from wbc.model.task import Task
 from wbc.util import linalg
+from wbc.util.validation import as_vector
 
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the contact-consistent ideal mapping at rank-deficient states."""
@@ -183,13 +184,15 @@ class ContactIdealController(ContactController):
     name = "ideal"
 
     def _contact_torques(self, ct, terms, v, force):
-        from wbc.control.contact_mappings import contact_ideal
+        from wbc.control.contact_mappings import contact_ideal, force_torques
         from wbc.dynamics.contact_terms import TaskBlockedError
 
         tau0 = self.tau0(terms, v)
         try:
-            tau = contact_ideal(self.robot, terms.q, self.task, self.contacts, force, tau0, v=v, terms=ct)
-            return tau, {}
+            # contact_ideal(..., terms=ct) without re-checking the terms this controller built
+            f = as_vector(force, self.task.dim, "force")
+            t0 = None if tau0 is None else as_vector(tau0, self.robot.num_actuated, "tau0")
+            return force_torques(ct, f, t0) + ct._holding[0], {}
         except RankDeficientError as exc:
             try:
                 tau = contact_ideal(

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from wbc._native import _fused
 from wbc.exceptions import ModelError, ScenarioError, UnknownJointError, UnknownRobotError
 from wbc.model.catalog import ROBOTS, is_known_robot, robot_spec
 from wbc.model.robot import Robot
@@ -120,6 +121,10 @@ def initial_state(robot: Robot, scenario: Scenario, seed: int) -> tuple[np.ndarr
 # ---------------------------------------------------------------- plant
 
 
+_DEXPINV = getattr(_fused, "dexpinv", None)
+"""The compiled :meth:`Plant._dexpinv`, or None (no compiled core, or one built before it)."""
+
+
 class Plant:
     """Forward dynamics (ABA) with τ = Sᵀ Γ_a, fixed step, zero-order hold of the torques.
 
@@ -156,6 +161,8 @@ class Plant:
 
     def _dexpinv(self, theta: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """ξ + ½ [Θ, ξ] + 1/12 [Θ, [Θ, ξ]] on the free-flyer blocks, ξ elsewhere (a new array)."""
+        if _DEXPINV is not None:  # the same operations in compiled code
+            return _DEXPINV(theta, xi, self._lie)
         out = xi.copy()
         for i in self._lie:
             mv0, mv1, mv2, mw0, mw1, mw2 = theta[i : i + 6].tolist()
