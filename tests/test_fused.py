@@ -490,3 +490,32 @@ def test_closed_loop_runs_agree_on_both_paths():
         runs.append(np.hstack([np.array(cap.q), np.array(cap.v)]))
     assert runs[0].shape == runs[1].shape and runs[0].shape[0] == 500
     assert np.abs(runs[0] - runs[1]).max() < 1e-9
+
+
+@needs_compiled
+def test_dexpinv_compiled_is_the_python_one_to_the_bit():
+    """The plant's RK4 (wbc.sim.plant) takes the compiled dexpinv: the same operations in the same
+    order as the Python one, so the same bits, on one and two free-flyer blocks at any scale."""
+    from wbc.sim import plant as plant_module
+
+    class Lie:
+        _lie = [0, 9]
+
+    rng = np.random.default_rng(3)
+    saved = plant_module._DEXPINV
+    try:
+        for _ in range(500):
+            theta = rng.normal(size=21) * 10.0 ** rng.integers(-9, 3)
+            xi = rng.normal(size=21) * 10.0 ** rng.integers(-3, 4)
+            compiled = fused.dexpinv(theta, xi, Lie._lie)
+            plant_module._DEXPINV = None
+            python = plant_module.Plant._dexpinv(Lie(), theta, xi)
+            plant_module._DEXPINV = saved
+            assert np.array_equal(compiled, python)
+            assert compiled is not xi and np.array_equal(compiled[6:9], xi[6:9])
+    finally:
+        plant_module._DEXPINV = saved
+    with pytest.raises(ValueError):
+        fused.dexpinv(np.zeros(5), np.zeros(5), [0])
+    with pytest.raises(ValueError):
+        fused.dexpinv(np.zeros(6), np.zeros(7), [0])

@@ -255,18 +255,27 @@ class ContactPlant(Plant):
             return Plant.acceleration(self, q, v, tau), np.zeros(0)
         a = pin.constraintDynamics(self.model, self._cdata, q, v, tau, self._models, self._datas, self._prox)
         if not np.isfinite(a).all():
-            self._check_rank(q, "during the run")
-            raise WbcError(
-                "the constrained dynamics gave a non-finite acceleration (state or "
-                "torque not finite, or an ill-conditioned contact Jacobian)"
-            )
+            self._non_finite(q)
         return a, self._cdata.lambda_c.copy()
+
+    def _non_finite(self, q: np.ndarray) -> None:
+        """Raise the error of a non-finite acceleration at q (ContactRankError when J_c lost rank)."""
+        self._check_rank(q, "during the run")
+        raise WbcError(
+            "the constrained dynamics gave a non-finite acceleration (state or "
+            "torque not finite, or an ill-conditioned contact Jacobian)"
+        )
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ of the constrained dynamics (the contact forces of the first call of a step are kept)."""
-        a, lam = self.solve(q, v, tau)
+        if not self.contacts:
+            return Plant.acceleration(self, q, v, tau)
+        # solve() without copying λ at the stages that do not keep it
+        a = pin.constraintDynamics(self.model, self._cdata, q, v, tau, self._models, self._datas, self._prox)
+        if not np.isfinite(a).all():
+            self._non_finite(q)
         if self._capture:
-            self._forces = lam
+            self._forces = self._cdata.lambda_c.copy()
             self._capture = False
         return a
 
