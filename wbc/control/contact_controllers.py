@@ -115,7 +115,12 @@ class ContactController(Controller):
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
         if self.null_damping == 0.0 and self.null_stiffness == 0.0:
             return None
-        ct = self.shared(terms)  # the terms of this state (q, v)
+        return self._tau0(self.shared(terms), terms, v)
+
+    def _tau0(self, ct, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
+        """:meth:`tau0` with the contact terms ``ct`` of this state (q, v) given."""
+        if self.null_damping == 0.0 and self.null_stiffness == 0.0:
+            return None
         cached = ct.__dict__.get("_tau0")  # another controller's, with the same gains and posture
         if cached is not None and cached[1] == self._posture_key and np.array_equal(cached[0], v):
             return cached[2].copy()
@@ -187,7 +192,7 @@ class ContactIdealController(ContactController):
         from wbc.control.contact_mappings import contact_ideal, force_torques
         from wbc.dynamics.contact_terms import TaskBlockedError
 
-        tau0 = self.tau0(terms, v)
+        tau0 = self._tau0(ct, terms, v)
         try:
             # contact_ideal(..., terms=ct) without re-checking the terms this controller built
             f = as_vector(force, self.task.dim, "force")
@@ -239,7 +244,7 @@ class ContactQPControllerAdapter(ContactController):
         )
 
     def _contact_torques(self, ct, terms, v, force):
-        sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=ct)
+        sol = self.qp.solve(terms.q, v, force, self._tau0(ct, terms, v), terms=ct)
         extra = {
             "status": str(sol.status),
             "iterations": int(sol.iterations),
