@@ -28,6 +28,9 @@ For the ``qp`` controller, :func:`box_qp` solves a box-constrained QP by an acti
 its ε-QP, then the exact optimum on it with the KKT test of ``wbc.control.active_set``); their
 source is ``_fused_box.pxi``, included at the end of this file.
 
+For the simulation's RK4 (``wbc.sim.plant``), :func:`dexpinv` is the free-flyer dexp⁻¹ of a stage
+(the Python method's operations in the same order: the same bits).
+
 The pure-Python implementation (``TaskTerms._core`` and friends) spends most of a step in the
 per-call cost of ~20 NumPy/LAPACK calls on 3–37-sized matrices; the results agree to rounding
 (tests/test_fused.py).
