@@ -519,3 +519,33 @@ def test_dexpinv_compiled_is_the_python_one_to_the_bit():
         fused.dexpinv(np.zeros(5), np.zeros(5), [0])
     with pytest.raises(ValueError):
         fused.dexpinv(np.zeros(6), np.zeros(7), [0])
+
+
+@needs_compiled
+def test_rk4_step_compiled_is_the_python_one_to_the_bit():
+    """The free-flyer RK4 step with its stages and sums in compiled code (wbc._fused.rk4_stage,
+    rk4_combine) gives the same bits as the NumPy expressions, on random free-flyer robots."""
+    from wbc.sim import plant as plant_module
+
+    saved = (plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE)
+    assert saved[1] is not None and saved[2] is not None
+    rng = np.random.default_rng(5)
+    try:
+        for seed in range(4):
+            robot, _ = random_robot(seed, root="free_flyer", n_joints=5)
+            plant = plant_module.Plant(robot, 1e-3, "rk4")
+            assert plant._lie  # the free-flyer path
+            for _ in range(5):
+                q = robot.random_configuration(rng)
+                v = rng.normal(size=robot.nv)
+                tau = np.zeros(robot.nv)
+                tau[robot.actuated_dofs] = rng.normal(size=robot.num_actuated)
+                plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE = saved
+                compiled = plant.step(q, v, tau)
+                plant_module._DEXPINV = plant_module._RK4_STAGE = plant_module._RK4_COMBINE = None
+                python = plant.step(q, v, tau)
+                assert np.array_equal(compiled[0], python[0]) and np.array_equal(compiled[1], python[1])
+    finally:
+        plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE = saved
+    with pytest.raises(ValueError):
+        fused.rk4_combine(*([np.zeros(3)] * 7), np.zeros(4), 1.0)

@@ -28,8 +28,9 @@ For the ``qp`` controller, :func:`box_qp` solves a box-constrained QP by an acti
 its ε-QP, then the exact optimum on it with the KKT test of ``wbc.control.active_set``); their
 source is ``_fused_box.pxi``, included at the end of this file.
 
-For the simulation's RK4 (``wbc.sim.plant``), :func:`dexpinv` is the free-flyer dexp⁻¹ of a stage
-(the Python method's operations in the same order: the same bits).
+For the simulation's RK4 (``wbc.sim.plant``), :func:`dexpinv` is the free-flyer dexp⁻¹ of a stage,
+:func:`rk4_stage` a stage's vectors and :func:`rk4_combine` the step's sums (the Python code's
+operations in the same order: the same bits).
 
 The pure-Python implementation (``TaskTerms._core`` and friends) spends most of a step in the
 per-call cost of ~20 NumPy/LAPACK calls on 3–37-sized matrices; the results agree to rounding
@@ -1669,6 +1670,63 @@ def dexpinv(theta, xi, lie):
         o[i + 5] = nw2 + 0.5 * a5 + (mw0 * a4 - mw1 * a3) / 12.0
     return out
 
+
+
+def rk4_stage(theta, xi, a, v, double c, lie):
+    """One stage of the plant's RK4 on a free-flyer robot: (f, θ', ξ') with f = dexpinv(θ, ξ),
+    θ' = c f and ξ' = c a + v (each a new array; the NumPy expressions' operations, in their
+    order). All 1-D float64 of one size."""
+    f = dexpinv(theta, xi, lie)
+    cdef const double[::1] fv = f
+    cdef const double[::1] av = a
+    cdef const double[::1] vv = v
+    cdef Py_ssize_t i, n = fv.shape[0]
+    if av.shape[0] != n or vv.shape[0] != n:
+        raise ValueError("rk4_stage: the vectors must have one size")
+    th = np.empty(n)
+    xn = np.empty(n)
+    cdef double[::1] tv = th
+    cdef double[::1] xv = xn
+    for i in range(n):
+        tv[i] = c * fv[i]
+        xv[i] = c * av[i] + vv[i]
+    return f, th, xn
+
+
+def rk4_combine(v, f2, f3, f4, a1, a2, a3, a4, double c):
+    """The end of the plant's RK4 step: (s, v') with s = ((f2 + f3)·2 + v + f4)·c and
+    v' = ((a2 + a3)·2 + a1 + a4)·c + v (new arrays; the NumPy expressions' operations, in their
+    order). All 1-D float64 of one size."""
+    cdef const double[::1] vv = v
+    cdef const double[::1] p2 = f2
+    cdef const double[::1] p3 = f3
+    cdef const double[::1] p4 = f4
+    cdef const double[::1] b1 = a1
+    cdef const double[::1] b2 = a2
+    cdef const double[::1] b3 = a3
+    cdef const double[::1] b4 = a4
+    cdef Py_ssize_t i, n = vv.shape[0]
+    if (p2.shape[0] != n or p3.shape[0] != n or p4.shape[0] != n or b1.shape[0] != n
+            or b2.shape[0] != n or b3.shape[0] != n or b4.shape[0] != n):
+        raise ValueError("rk4_combine: the vectors must have one size")
+    s = np.empty(n)
+    vn = np.empty(n)
+    cdef double[::1] sv = s
+    cdef double[::1] wv = vn
+    cdef double x
+    for i in range(n):
+        x = p2[i] + p3[i]
+        x = x * 2.0
+        x = x + vv[i]
+        x = x + p4[i]
+        sv[i] = x * c
+        x = b2[i] + b3[i]
+        x = x * 2.0
+        x = x + b1[i]
+        x = x + b4[i]
+        x = x * c
+        wv[i] = x + vv[i]
+    return s, vn
 
 # ------------------------------------------------------------------------------ the QP's first solve
 # the box-constrained QP of the ``qp`` controller and its lexicographic first solve

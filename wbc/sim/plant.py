@@ -123,6 +123,10 @@ def initial_state(robot: Robot, scenario: Scenario, seed: int) -> tuple[np.ndarr
 
 _DEXPINV = getattr(_fused, "dexpinv", None)
 """The compiled :meth:`Plant._dexpinv`, or None (no compiled core, or one built before it)."""
+_RK4_STAGE = getattr(_fused, "rk4_stage", None) if _DEXPINV is not None else None
+_RK4_COMBINE = getattr(_fused, "rk4_combine", None) if _RK4_STAGE is not None else None
+if _RK4_COMBINE is None:
+    _RK4_STAGE = None
 
 
 class Plant:
@@ -197,6 +201,14 @@ class Plant:
         v2 = h * a1
         v2 += v
         a2 = acc(integrate(model, q, th2), v2, tau)
+        if self._lie and _RK4_STAGE is not None:  # the same operations in compiled code
+            f2, th3, v3 = _RK4_STAGE(th2, v2, a2, v, h, self._lie)
+            a3 = acc(integrate(model, q, th3), v3, tau)
+            f3, th4, v4 = _RK4_STAGE(th3, v3, a3, v, dt, self._lie)
+            a4 = acc(integrate(model, q, th4), v4, tau)
+            f4 = _DEXPINV(th4, v4, self._lie)
+            s, v_next = _RK4_COMBINE(v, f2, f3, f4, a1, a2, a3, a4, dt / 6.0)
+            return integrate(model, q, s), v_next
         if self._lie:
             f2 = self._dexpinv(th2, v2)
             th3 = h * f2
