@@ -220,3 +220,44 @@ def test_qp_controllers_copy_and_pickle_mid_run(standing):
             b = clone.command(TaskTerms(clone.robot, q, task, v), v, 1.1 * fd)
             np.testing.assert_allclose(b.tau, a.tau, rtol=1e-7, atol=1e-7 * np.abs(a.tau).max())
         assert first.tau.shape == (robot.num_actuated,)
+
+
+def test_posture_torques_shared_only_between_the_same_gains_and_posture(standing):
+    """The controllers of a step share the posture torques of the state (computed once) only when
+    their gains and posture are the same; each gets its own copy."""
+    import pinocchio as pin
+
+    sc, robot, task, q0, _ = standing
+    kw = dict(null_damping=10.0, null_stiffness=25.0, posture=q0)
+    both = make_contact_controllers(["ideal", "qp"], robot, task, sc.contacts, **kw)
+    other = make_contact_controllers(["ideal"], robot, task, sc.contacts, **{**kw, "null_stiffness": 5.0})
+    moved = make_contact_controllers(
+        ["ideal"],
+        robot,
+        task,
+        sc.contacts,
+        **{**kw, "posture": pin.integrate(robot.model, q0, 0.01 * np.ones(robot.nv))},
+    )
+    rng = np.random.default_rng(4)
+    q = pin.integrate(robot.model, q0, rng.normal(scale=0.05, size=robot.nv))
+    v = rng.normal(size=robot.nv)
+
+    def alone(ctrl):  # the posture torques at fresh terms of the same state
+        return ctrl.tau0(TaskTerms(robot, q, task, v), v)
+
+    terms = TaskTerms(robot, q, task, v)
+    a = both["ideal"].tau0(terms, v)
+    b = both["qp"].tau0(terms, v)
+    assert np.array_equal(a, b) and a is not b
+    assert np.array_equal(b, alone(both["qp"]))
+    for ctrl in (other["ideal"], moved["ideal"]):
+        shared = ctrl.tau0(terms, v)  # same terms, other gains or posture: not the cached ones
+        assert np.array_equal(shared, alone(ctrl)) and not np.allclose(shared, a)
+    both["ideal"].tau0(terms, v)  # cached again with these gains, this posture and v
+    v2 = v + 0.1  # another velocity: not the cached torques
+    assert np.array_equal(both["qp"].tau0(terms, v2), alone_v(both["qp"], robot, q, task, v, v2))
+
+
+def alone_v(ctrl, robot, q, task, v, v2):
+    """The posture torques with the velocity v2 at fresh terms of (q, v)."""
+    return ctrl.tau0(TaskTerms(robot, q, task, v), v2)

@@ -92,12 +92,6 @@ class ContactController(Controller):
         self.posture = None if posture is None else robot.check_configuration(posture)
         if self.null_stiffness > 0 and self.posture is None:
             raise InvalidInputError("null_stiffness > 0 needs the posture (configuration) to return to")
-        # controllers with the same gains and posture share the posture torques of a step
-        self._posture_key = (
-            self.null_damping,
-            self.null_stiffness,
-            None if self.posture is None else self.posture.tobytes(),
-        )
         cmat, lower = stacked_cone(self.contacts)
         scale = cone_row_scale(self.contacts)
         # rows in N: violation = max(0, max((b − C λ) · scale))
@@ -121,15 +115,18 @@ class ContactController(Controller):
         """:meth:`tau0` with the contact terms ``ct`` of this state (q, v) given."""
         if self.null_damping == 0.0 and self.null_stiffness == 0.0:
             return None
-        cached = ct.__dict__.get("_tau0")  # another controller's, with the same gains and posture
-        if cached is not None and cached[1] == self._posture_key and np.array_equal(cached[0], v):
+        # controllers with the same gains and posture share the posture torques of a state
+        posture = None if self.posture is None else self.posture.tobytes()
+        key = (self.null_damping, self.null_stiffness, posture)
+        cached = ct.__dict__.get("_tau0")
+        if cached is not None and cached[1] == key and np.array_equal(cached[0], v):
             return cached[2].copy()
         qdd = -self.null_damping * v
         if self.null_stiffness > 0.0:
             qdd = qdd - self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)
         tau0 = self._posture_torques(ct, terms, qdd)
         if tau0 is not None:
-            ct.__dict__["_tau0"] = (np.array(v, dtype=float), self._posture_key, tau0.copy())
+            ct.__dict__["_tau0"] = (np.array(v, dtype=float), key, tau0.copy())
         return tau0
 
     def _posture_torques(self, ct, terms: TaskTerms, qdd: np.ndarray) -> np.ndarray | None:
