@@ -490,3 +490,62 @@ def test_closed_loop_runs_agree_on_both_paths():
         runs.append(np.hstack([np.array(cap.q), np.array(cap.v)]))
     assert runs[0].shape == runs[1].shape and runs[0].shape[0] == 500
     assert np.abs(runs[0] - runs[1]).max() < 1e-9
+
+
+@needs_compiled
+def test_dexpinv_compiled_is_the_python_one_to_the_bit():
+    """The plant's RK4 (wbc.sim.plant) takes the compiled dexpinv: the same operations in the same
+    order as the Python one, so the same bits, on one and two free-flyer blocks at any scale."""
+    from wbc.sim import plant as plant_module
+
+    class Lie:
+        _lie = [0, 9]
+
+    rng = np.random.default_rng(3)
+    saved = plant_module._DEXPINV
+    try:
+        for _ in range(500):
+            theta = rng.normal(size=21) * 10.0 ** rng.integers(-9, 3)
+            xi = rng.normal(size=21) * 10.0 ** rng.integers(-3, 4)
+            compiled = fused.dexpinv(theta, xi, Lie._lie)
+            plant_module._DEXPINV = None
+            python = plant_module.Plant._dexpinv(Lie(), theta, xi)
+            plant_module._DEXPINV = saved
+            assert np.array_equal(compiled, python)
+            assert compiled is not xi and np.array_equal(compiled[6:9], xi[6:9])
+    finally:
+        plant_module._DEXPINV = saved
+    with pytest.raises(ValueError):
+        fused.dexpinv(np.zeros(5), np.zeros(5), [0])
+    with pytest.raises(ValueError):
+        fused.dexpinv(np.zeros(6), np.zeros(7), [0])
+
+
+@needs_compiled
+def test_rk4_step_compiled_is_the_python_one_to_the_bit():
+    """The free-flyer RK4 step with its stages and sums in compiled code (wbc._fused.rk4_stage,
+    rk4_combine) gives the same bits as the NumPy expressions, on random free-flyer robots."""
+    from wbc.sim import plant as plant_module
+
+    saved = (plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE)
+    assert saved[1] is not None and saved[2] is not None
+    rng = np.random.default_rng(5)
+    try:
+        for seed in range(4):
+            robot, _ = random_robot(seed, root="free_flyer", n_joints=5)
+            plant = plant_module.Plant(robot, 1e-3, "rk4")
+            assert plant._lie  # the free-flyer path
+            for _ in range(5):
+                q = robot.random_configuration(rng)
+                v = rng.normal(size=robot.nv)
+                tau = np.zeros(robot.nv)
+                tau[robot.actuated_dofs] = rng.normal(size=robot.num_actuated)
+                plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE = saved
+                compiled = plant.step(q, v, tau)
+                plant_module._DEXPINV = plant_module._RK4_STAGE = plant_module._RK4_COMBINE = None
+                python = plant.step(q, v, tau)
+                assert np.array_equal(compiled[0], python[0]) and np.array_equal(compiled[1], python[1])
+    finally:
+        plant_module._DEXPINV, plant_module._RK4_STAGE, plant_module._RK4_COMBINE = saved
+    with pytest.raises(ValueError):
+        fused.rk4_combine(*([np.zeros(3)] * 7), np.zeros(4), 1.0)

@@ -36,6 +36,7 @@ from wbc.model.contacts import as_contacts, cone_row_scale, stacked_cone
 from wbc.model.robot import Robot
 from wbc.model.task import Task
 from wbc.util import linalg
+from wbc.util.validation import as_vector
 
 FALLBACK_DAMPING = 1e-3
 """Relative damping of the contact-consistent ideal mapping at rank-deficient states."""
@@ -108,10 +109,27 @@ class ContactController(Controller):
         """Γ₀: the posture torques of the module doc (N, N·m), None when both gains are zero."""
         if self.null_damping == 0.0 and self.null_stiffness == 0.0:
             return None
+        return self._tau0(self.shared(terms), terms, v)
+
+    def _tau0(self, ct, terms: TaskTerms, v: np.ndarray) -> np.ndarray | None:
+        """:meth:`tau0` with the contact terms ``ct`` of this state (q, v) given."""
+        if self.null_damping == 0.0 and self.null_stiffness == 0.0:
+            return None
+        # controllers with the same gains and posture share the posture torques of a state
+        posture = None if self.posture is None else self.posture.tobytes()
+        key = (self.null_damping, self.null_stiffness, posture)
+        cached = ct.__dict__.get("_tau0")
+        if cached is not None and cached[1] == key and np.array_equal(cached[0], v):
+            return cached[2].copy()
         qdd = -self.null_damping * v
         if self.null_stiffness > 0.0:
             qdd = qdd - self.null_stiffness * pin.difference(self.robot.model, self.posture, terms.q)
-        ct = self.shared(terms)
+        tau0 = self._posture_torques(ct, terms, qdd)
+        if tau0 is not None:
+            ct.__dict__["_tau0"] = (np.array(v, dtype=float), key, tau0.copy())
+        return tau0
+
+    def _posture_torques(self, ct, terms: TaskTerms, qdd: np.ndarray) -> np.ndarray | None:
         compiled = ct.__dict__.get("_cfused")
         if compiled is not None:  # the same solve in the compiled contact core
             return compiled.posture(np.ascontiguousarray(qdd, dtype=float), POSTURE_RIDGE)
@@ -168,13 +186,15 @@ class ContactIdealController(ContactController):
     name = "ideal"
 
     def _contact_torques(self, ct, terms, v, force):
-        from wbc.control.contact_mappings import contact_ideal
+        from wbc.control.contact_mappings import contact_ideal, force_torques
         from wbc.dynamics.contact_terms import TaskBlockedError
 
-        tau0 = self.tau0(terms, v)
+        tau0 = self._tau0(ct, terms, v)
         try:
-            tau = contact_ideal(self.robot, terms.q, self.task, self.contacts, force, tau0, v=v, terms=ct)
-            return tau, {}
+            # contact_ideal(..., terms=ct) without re-checking the terms this controller built
+            f = as_vector(force, self.task.dim, "force")
+            t0 = None if tau0 is None else as_vector(tau0, self.robot.num_actuated, "tau0")
+            return force_torques(ct, f, t0) + ct._holding[0], {}
         except RankDeficientError as exc:
             try:
                 tau = contact_ideal(
@@ -221,7 +241,7 @@ class ContactQPControllerAdapter(ContactController):
         )
 
     def _contact_torques(self, ct, terms, v, force):
-        sol = self.qp.solve(terms.q, v, force, self.tau0(terms, v), terms=ct)
+        sol = self.qp.solve(terms.q, v, force, self._tau0(ct, terms, v), terms=ct)
         extra = {
             "status": str(sol.status),
             "iterations": int(sol.iterations),

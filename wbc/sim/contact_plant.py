@@ -227,6 +227,13 @@ class ContactPlant(Plant):
         self._forces = np.full(self.nc, np.nan)
         self._capture = False
         self._q = q0.copy()
+        self._anchor_t = [a.translation for a in self.anchors]
+        # per contact: its rows of λ and its cone (C, b, row scale), for cone_violation
+        self._cones = []
+        col = 0
+        for c in self.contacts:
+            self._cones.append((slice(col, col + c.dim), *c._cached_rows()))
+            col += c.dim
 
     # ------------------------------------------------------------------ dynamics
     def _check_rank(self, q: np.ndarray, where: str) -> None:
@@ -248,18 +255,27 @@ class ContactPlant(Plant):
             return Plant.acceleration(self, q, v, tau), np.zeros(0)
         a = pin.constraintDynamics(self.model, self._cdata, q, v, tau, self._models, self._datas, self._prox)
         if not np.isfinite(a).all():
-            self._check_rank(q, "during the run")
-            raise WbcError(
-                "the constrained dynamics gave a non-finite acceleration (state or "
-                "torque not finite, or an ill-conditioned contact Jacobian)"
-            )
+            self._non_finite(q)
         return a, self._cdata.lambda_c.copy()
+
+    def _non_finite(self, q: np.ndarray) -> None:
+        """Raise the error of a non-finite acceleration at q (ContactRankError when J_c lost rank)."""
+        self._check_rank(q, "during the run")
+        raise WbcError(
+            "the constrained dynamics gave a non-finite acceleration (state or "
+            "torque not finite, or an ill-conditioned contact Jacobian)"
+        )
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ of the constrained dynamics (the contact forces of the first call of a step are kept)."""
-        a, lam = self.solve(q, v, tau)
+        if not self.contacts:
+            return Plant.acceleration(self, q, v, tau)
+        # solve() without copying λ at the stages that do not keep it
+        a = pin.constraintDynamics(self.model, self._cdata, q, v, tau, self._models, self._datas, self._prox)
+        if not np.isfinite(a).all():
+            self._non_finite(q)
         if self._capture:
-            self._forces = lam
+            self._forces = self._cdata.lambda_c.copy()
             self._capture = False
         return a
 
@@ -293,11 +309,12 @@ class ContactPlant(Plant):
         the last step, N (0: inside; the plant holds the contacts anyway; NaN before a step)."""
         if not self.contacts:
             return 0.0
-        out, col = 0.0, 0
-        for c in self.contacts:
-            out = max(out, c.violation(self._forces[col : col + c.dim]))
-            col += c.dim
-        return out if np.isfinite(self._forces).all() else float("nan")
+        lam = self._forces
+        out = 0.0
+        for rows, cmat, lower, scale in self._cones:  # Contact.violation of each contact's rows
+            if cmat.shape[0]:
+                out = max(out, float(max(((lower - cmat @ lam[rows]) * scale).max(), 0.0)))
+        return out if np.isfinite(lam).all() else float("nan")
 
     # ------------------------------------------------------------------ drift
     def drift(self, q: np.ndarray | None = None) -> np.ndarray:
@@ -312,6 +329,18 @@ class ContactPlant(Plant):
             out[i, 0] = math.dist(oMf.translation, anchor.translation)
             if c.kind != "point":
                 out[i, 1] = np.linalg.norm(pin.log3(anchor.rotation.T @ oMf.rotation))
+        return out
+
+    def _position_drift_max(self, q: np.ndarray) -> float:
+        """The largest position drift of the contacts at q, m (``constraint_error(q)[0]``)."""
+        model, kin = self.model, self._kin
+        pin.forwardKinematics(model, kin, q)
+        update, dist = pin.updateFramePlacement, math.dist
+        out = 0.0
+        for fid, anchor in zip(self._fids, self._anchor_t, strict=True):
+            d = dist(update(model, kin, fid).translation, anchor)
+            if d > out or d != d:
+                out = d
         return out
 
     def constraint_error(self, q: np.ndarray | None = None) -> tuple[float, float]:
