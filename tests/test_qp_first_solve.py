@@ -213,20 +213,15 @@ def test_shipped_robots_with_tight_limits_first_solves(name, fraction):
         ideal = wbc.ideal_torques(robot, q, task, direction)
         force = direction * rng.uniform(1.2, 4.0) / float(np.maximum(ideal / upper, ideal / lower).max())
         sol = ctrl.solve(q, None, force)
-        # the active-set method, or (an unreachable force whose answer the certificate refused)
-        # the bounded path's certified answer
-        assert sol.solver_status in ("active_set", "DAQP_SOLVED") and sol.success, sol.message
+        assert sol.solver_status == "active_set", sol.message
         assert_exact(robot, task, q, force, lower, upper, sol)
-        states.append((q, force, sol.tau, sol.solver_status))
+        states.append((q, force, sol.tau))
     pure = QPController(robot, task, torque_limits=(lower, upper))
     with robot.pure_python():
-        for q, force, tau, path in states:
+        for q, force, tau in states:
             sol = pure.solve(q, None, force)
-            # (where the compiled path's answer needed the bounded path, the pure path may end
-            # there with an uncertified ε-QP optimum: flagged, never an unflagged one)
-            assert sol.success or (path != "active_set" and sol.fallback and sol.status == "max_iter")
-            if path == sol.solver_status == "active_set":
-                np.testing.assert_allclose(sol.tau, tau, rtol=0, atol=1e-8 * np.abs(tau).max())
+            assert sol.solver_status == "active_set"
+            np.testing.assert_allclose(sol.tau, tau, rtol=0, atol=1e-8 * np.abs(tau).max())
 
 
 def test_without_the_compiled_core_the_method_is_unchanged(monkeypatch):

@@ -358,6 +358,8 @@ def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float, gap_tol: floa
     at_lo = (x <= lb + near) & ~at_up
     sign = np.where(at_up, 1.0, np.where(at_lo, -1.0, 0.0))
     free = sign == 0.0
+    # a torque whose limits are equal is a constant: its multipliers have either sign
+    locked = np.isfinite(lb) & np.isfinite(ub) & (ub - lb <= near)
     r = P @ x - p
     g1 = P.T @ r
     scale1 = max(_row_sum(P.T @ P) * scale, float(abs(P.T @ p).max(initial=0.0)), 1e-300)
@@ -365,7 +367,7 @@ def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float, gap_tol: floa
     if free.any() and float(abs(g1[free]).max()) > t1:
         return f"primary gradient {float(abs(g1[free]).max()) / scale1:.3g} on a free torque"
     out1 = -sign * g1  # > 0: the primary pushes the held torque against its limit
-    if (out1[~free] < -t1).any():
+    if (out1[~free & ~locked] < -t1).any():
         return "a primary multiplier of the wrong sign"
     # the Frank–Wolfe gap: f₁(x) − min f₁ ≤ −Σᵢ min(g₁ᵢ (lᵢ − xᵢ), g₁ᵢ (uᵢ − xᵢ)) (convexity),
     # a bound on the force error still to gain that the relative residuals above do not give
@@ -377,7 +379,7 @@ def lexicographic_certificate(P, p, H2, g2, lb, ub, x, tol: float, gap_tol: floa
     fw = -float(drop.sum()) if drop.size else 0.0
     if fw > max(gap_tol * f1, 1e-12 * max(float(p @ p), scale1 * scale), 1e-300):  # (rounding)
         return f"the force error may still drop by {fw:.3g} (of {f1:.3g}; Frank–Wolfe gap)"
-    fixed = out1 > t1
+    fixed = (out1 > t1) | locked
     # level 2: ∇f₂ + Pᵀ ν + Σ μᵢ eᵢ = 0 over the held torques (μ free where the primary holds the
     # torque, of the sign that pushes against the limit elsewhere); ν, μ the least-squares
     # multipliers with the rank cut of ``Solution.check`` (1e-12 of the largest singular value)

@@ -258,13 +258,6 @@ an answer must pass to be reported solved when no exact lexicographic method set
 ε-QP's optimum, or the backend's answer); else it is a flagged fallback."""
 
 
-def _force_reached(pb: ReducedProblem, force: np.ndarray, tau: np.ndarray) -> bool:
-    """Whether the torques produce the desired force to rounding (‖P Γ − p‖ ≤ 1e-9 ‖p‖)."""
-    p = pb.p(force)
-    r = pb.P @ tau - p
-    return float(r @ r) <= 1e-18 * max(float(p @ p), 1e-300)
-
-
 class FreeQP(QPController, kind="free"):
     """The QP of this module (no contacts), behind :class:`QPController` (``QPController(robot,
     task, ...)`` builds one and calls it); its arguments are :class:`QPController`'s that apply
@@ -763,7 +756,15 @@ class FreeQP(QPController, kind="free"):
                 # active set if the state is nearby (one solve in most closed-loop steps), else
                 # the limits the ideal torques exceed — then from the ε-QP's working set
                 prev = getattr(self, "_side_ideal", None) if self._side is not None else None
-                tau, found, solves = first_solve(pb, force, tau0, ideal, lim, self._side, prev)
+                tau, found, solves = first_solve(
+                    pb,
+                    np.ascontiguousarray(force),  # (a column of a trajectory array is a strided view)
+                    None if tau0 is None else np.ascontiguousarray(tau0),
+                    ideal,
+                    lim,
+                    self._side,
+                    prev,
+                )
                 if tau is not None:
                     out = (tau, found, 0)
                 else:  # the exact method from the ε-QP's working set (else the first one)
@@ -778,16 +779,6 @@ class FreeQP(QPController, kind="free"):
             return None
         tau, side, rounds = out
         rounds += solves
-        if not self.exact_force and not _force_reached(pb, force, tau):
-            # the force cannot be reached: the secondary among the primary's minimisers rests on
-            # the method's weakest test (a held torque with a zero primary multiplier); certify
-            # the answer, else leave the step to the backend path (which certifies or flags)
-            P, p = pb.P, pb.p(force)
-            H2, g2 = pb.secondary(tau0)
-            if lexicographic_certificate(P, p, H2, g2, lim.lower, lim.upper, tau, VERIFY_TOL):
-                self._side = None
-                self._capped = True  # (the bounded path: DAQP's ε-QP, then the exact polish)
-                return None
         self._side = side
         self._side_ideal = ideal
         return tau, rounds

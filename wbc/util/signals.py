@@ -130,11 +130,31 @@ def is_cli_process() -> bool:
     return bool(sys.argv) and os.path.basename(sys.argv[0]) in ("wbc", "wbc.exe")
 
 
+def _unraisable_hook(unraisable) -> None:
+    """A stop signal's KeyboardInterrupt raised where Python cannot propagate it (a weakref
+    callback of the import machinery, a ``__del__``) would be printed as "Exception ignored" and
+    lost — and with it the stop, every later signal being ignored. It is delivered again instead:
+    the SIGINT handler re-armed if need be and the signal raised, so that it arrives at the next
+    instruction of the main thread, outside that callback."""
+    if _received is not None and issubclass(unraisable.exc_type, KeyboardInterrupt):
+        try:
+            if signal.getsignal(signal.SIGINT) is _later:
+                signal.signal(signal.SIGINT, _first)
+            signal.raise_signal(signal.SIGINT)
+            return
+        except (ValueError, OSError):
+            pass
+    sys.__unraisablehook__(unraisable)
+
+
 def install_for_cli() -> None:
     """In the ``wbc`` command only: the stop handlers, and one line instead of a traceback for a
-    Ctrl-C that arrives before the command's own error handling is in place."""
+    Ctrl-C that arrives before the command's own error handling is in place. The hooks go in
+    first, so that a signal the moment the handlers are in place already finds them."""
     if not is_cli_process():
         return
-    install_handlers()
     if sys.excepthook is sys.__excepthook__:
         sys.excepthook = _startup_excepthook
+    if sys.unraisablehook is sys.__unraisablehook__:
+        sys.unraisablehook = _unraisable_hook
+    install_handlers()
