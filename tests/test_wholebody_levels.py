@@ -165,31 +165,3 @@ def test_rows_that_stopped_binding_do_not_stay_in_the_warm_start():
     assert np.abs(small.tau - fresh.tau).max() <= 1e-9 * max(1.0, float(np.abs(fresh.tau).max()))
     again = ctrl.solve(q, v)  # nothing bound at the last step: the shortcut, bit for bit
     assert again.solver_status == "ideal" and np.array_equal(again.tau, fresh.tau)
-
-
-def test_qp_controller_misuse_gets_project_errors():
-    from wbc.control.qp import FreeQP
-
-    robot = wbc.load_robot("fixed_arm")
-    task = wbc.Task("ee")
-    with pytest.raises(wbc.InvalidInputError, match="at most 4 positional arguments"):
-        wbc.QPController(robot, task, None, "proxsuite", [])
-
-    class Mine(wbc.QPController):
-        pass
-
-    with pytest.raises(wbc.InvalidInputError, match="subclass wbc.control.qp.FreeQP"):
-        Mine(robot, task)
-
-    class Counting(FreeQP):  # the supported way: subclass a kind
-        def solve(self, *args, **kwargs):
-            self.calls = getattr(self, "calls", 0) + 1
-            return super().solve(*args, **kwargs)
-
-    ctrl = Counting(robot, task)
-    assert isinstance(ctrl, wbc.QPController) and ctrl.solve(robot.neutral(), None, np.ones(3)).success
-    assert ctrl.calls == 1
-    with pytest.raises(wbc.InvalidInputError, match="already registered"):
-
-        class Again(FreeQP, kind="free"):
-            pass

@@ -83,7 +83,12 @@ class QPController(QPControllerBase):
     def __init_subclass__(cls, kind: str | None = None, **kwargs):
         super().__init_subclass__(**kwargs)
         if kind is not None:
-            if kind in QPController._KINDS:
+            prev = QPController._KINDS.get(kind)
+            if prev is not None and (prev.__module__, prev.__qualname__) != (
+                cls.__module__,
+                cls.__qualname__,
+            ):
+                # (the same class defined again, a module reload as IPython's autoreload does, replaces it)
                 raise InvalidInputError(
                     f"a QP controller of kind {kind!r} is already registered "
                     f"({QPController._KINDS[kind].__qualname__}); subclass it instead"
