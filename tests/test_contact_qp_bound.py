@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 import wbc
 from wbc.bench import fuzz
-from wbc.control import contact_daqp
+from wbc.control import contact_daqp, qp_backends
 from wbc.control.contact_mappings import contact_ideal_torques
 from wbc.control.contact_qp import COLD_ROUNDS, SHORTCUT_ROUNDS
 from wbc.dynamics.contact_terms import compute_contact_terms
@@ -39,13 +39,13 @@ BOUNDED = ("skipped", "active_set", "DAQP_INFEASIBLE", "not_run")
 @contextlib.contextmanager
 def daqp_hidden(hidden: bool):
     """The controller as without DAQP installed (``hidden``), restored after the block."""
-    saved = list(contact_daqp._module)
+    saved = list(qp_backends._DAQP)
     if hidden:
-        contact_daqp._module[:] = [None]
+        qp_backends._DAQP[:] = [None]
     try:
         yield
     finally:
-        contact_daqp._module[:] = saved
+        qp_backends._DAQP[:] = saved
 
 
 def quadprog_reference(mats):

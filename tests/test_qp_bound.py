@@ -24,7 +24,7 @@ from scipy.optimize import lsq_linear
 from test_qp import dense_reference, lsq_optimum, random_state, weighted_error, well_posed
 
 import wbc
-from wbc.control import polish, qp_daqp
+from wbc.control import polish, qp_backends, qp_daqp
 from wbc.control import qp as qp_module
 from wbc.control.active_set import ActiveSet
 from wbc.model.random_robots import ROOTS, random_robot
@@ -58,12 +58,12 @@ robots = st.builds(
 @contextlib.contextmanager
 def daqp_hidden():
     """The controller as in an environment without DAQP."""
-    saved = list(qp_daqp._module)
-    qp_daqp._module[:] = [None]
+    saved = list(qp_backends._DAQP)
+    qp_backends._DAQP[:] = [None]
     try:
         yield
     finally:
-        qp_daqp._module[:] = saved
+        qp_backends._DAQP[:] = saved
 
 
 @contextlib.contextmanager

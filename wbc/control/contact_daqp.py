@@ -1,15 +1,15 @@
 """The contact QP (Q1) by DAQP's dual active-set method, warm-started with a working set.
 
-DAQP (Arnström, Bemporad and Axehill, "A dual active-set solver for embedded quadratic
-programming using recursive LDLᵀ updates", IEEE TAC 2022; ``pip install daqp``, the ``[solvers]``
-extra) solves a strictly convex QP by a dual active-set method: every iterate is the exact
-optimum of the equality-constrained QP on its working set with multipliers ≥ 0; a violated
-constraint enters, a constraint whose multiplier would turn negative leaves, and the method stops
-when the iterate is primal feasible — the exact optimum of the QP — or proves the constraints
-infeasible (a constraint that must enter with no working row able to leave: the dual is unbounded
-along that direction). Each iteration updates an LDLᵀ factor in O(k²), so the number of
-iterations, not the conditioning of H (eigenvalues ~ε of its largest along the internal-force
-torques, :mod:`wbc.control.contact_qp_problem`), bounds its time; :data:`ITER_LIMIT` caps them.
+DAQP (Arnström, Bemporad and Axehill, "A dual active-set solver for embedded quadratic programming
+using recursive LDLᵀ updates", IEEE TAC 2022; a dependency of ``wbc``) solves a strictly convex QP
+by a dual active-set method: every iterate is the exact optimum of the equality-constrained QP on
+its working set with multipliers ≥ 0; a violated constraint enters, a constraint whose multiplier
+would turn negative leaves, and the method stops when the iterate is primal feasible — the exact
+optimum of the QP — or proves the constraints infeasible (a constraint that must enter with no
+working row able to leave: the dual is unbounded along that direction). Each iteration updates an
+LDLᵀ factor in O(k²), so the number of iterations, not the conditioning of H (eigenvalues ~ε of its
+largest along the internal-force torques, :mod:`wbc.control.contact_qp_problem`), bounds its time;
+:data:`ITER_LIMIT` caps them.
 
 :func:`solve_scaled` hands DAQP the Jacobi-scaled (Q1) of
 :func:`~wbc.control.contact_qp_problem.scaled_contact_qp` (unit-diagonal Hessian, cone rows of
@@ -24,8 +24,9 @@ When DAQP does not settle on (Q1) (it can cycle on degenerate, infeasible constr
 H), ``feasibility=True`` decides whether the constraints can hold at all by the same method on the
 best-conditioned QP with those constraints (H = I).
 
-DAQP is optional: :func:`available` says whether it can be imported (once); without it the
-controller uses its own primal active-set rounds and ProxSuite.
+DAQP is a dependency of ``wbc``; :func:`available` says whether it can be imported (once;
+:func:`wbc.control.qp_backends.import_daqp`): without it the controller uses its own primal
+active-set rounds and ProxSuite.
 """
 
 from __future__ import annotations
@@ -36,55 +37,33 @@ from dataclasses import dataclass
 import numpy as np
 
 from wbc.control.contact_qp_problem import ContactQPMatrices, ScaledContactQP
+from wbc.control.qp_backends import (
+    DAQP_ACTIVE,
+    DAQP_INF,
+    DAQP_INFEASIBLE,
+    DAQP_ITER_LIMIT,
+    DAQP_LOWER,
+    DAQP_SOLVED,
+    daqp_available,
+    daqp_flag_name,
+    import_daqp,
+)
 
 __all__ = ["DAQP_INFEASIBLE", "DAQP_SOLVED", "ITER_LIMIT", "DaqpResult", "available", "solve_scaled"]
 
-ITER_LIMIT = 1000
-"""Most DAQP iterations per solve (each one constraint entering or leaving the working set)."""
+ITER_LIMIT = DAQP_ITER_LIMIT
+"""Most DAQP iterations per solve (:data:`wbc.control.qp_backends.DAQP_ITER_LIMIT`)."""
 
-DAQP_SOLVED = 1
-"""DAQP's exit flag of an optimum."""
-DAQP_INFEASIBLE = -1
-"""DAQP's exit flag of infeasible constraints."""
-
-FLAG_NAMES = {
-    1: "DAQP_SOLVED",
-    2: "DAQP_SOFT_OPTIMAL",
-    -1: "DAQP_INFEASIBLE",
-    -2: "DAQP_CYCLING",
-    -3: "DAQP_UNBOUNDED",
-    -4: "DAQP_ITERLIMIT",
-    -5: "DAQP_NONCONVEX",
-    -6: "DAQP_OVERDETERMINED_INITIAL",
-}
-"""DAQP's exit flags by name."""
-
-_ACTIVE, _LOWER = 1, 2  # DAQP's ``sense`` bits: the row is in the working set, at its lower bound
-_INF = 1e30  # DAQP's infinity: bounds beyond it are not constraints
-
-_module: list = []  # [daqp] or [None] once the import was tried
-
-
-def available() -> bool:
-    """True when DAQP can be imported (tried once per process)."""
-    return _daqp() is not None
-
-
-def _daqp():
-    if not _module:
-        try:
-            import daqp
-        except ImportError:
-            daqp = None
-        _module.append(daqp)
-    return _module[0]
+available = daqp_available
+_daqp = import_daqp
 
 
 @dataclass(slots=True)
 class DaqpResult:
-    """One DAQP solve: ``flag`` (DAQP's exit flag, :data:`FLAG_NAMES`), ``tau`` (N or N·m; None
-    unless solved), ``work`` (the rows active at the end, in the numbering of
-    :mod:`wbc.control.contact_polish`), ``iterations``, ``seconds``."""
+    """One DAQP solve: ``flag`` (DAQP's exit flag,
+    :data:`~wbc.control.qp_backends.DAQP_FLAG_NAMES`), ``tau`` (N or N·m; None unless solved),
+    ``work`` (the rows active at the end, in the numbering of :mod:`wbc.control.contact_polish`),
+    ``iterations``, ``seconds``."""
 
     flag: int
     tau: np.ndarray | None
@@ -94,7 +73,7 @@ class DaqpResult:
 
     @property
     def name(self) -> str:
-        return FLAG_NAMES.get(self.flag, f"DAQP_EXITFLAG_{self.flag}")
+        return daqp_flag_name(self.flag)
 
 
 def solve_scaled(
@@ -116,25 +95,25 @@ def solve_scaled(
     fin_u, fin_l = np.flatnonzero(np.isfinite(mats.upper)), np.flatnonzero(np.isfinite(mats.lower))
     upper = np.empty(k + n_in)
     lower = np.empty(k + n_in)
-    upper[:k] = np.minimum(sqp.ub, _INF)
-    lower[:k] = np.maximum(sqp.lb, -_INF)
+    upper[:k] = np.minimum(sqp.ub, DAQP_INF)
+    lower[:k] = np.maximum(sqp.lb, -DAQP_INF)
     if n_in:
         A = np.ascontiguousarray(sqp.G)
-        upper[k:] = np.minimum(sqp.upper_g, _INF)
-        lower[k:] = -_INF
+        upper[k:] = np.minimum(sqp.upper_g, DAQP_INF)
+        lower[k:] = -DAQP_INF
     else:
         A = np.zeros((0, k))
     sense = np.zeros(k + n_in, dtype=np.int32)
     if initial:
         for i in initial:
             if i < n_in:
-                sense[k + i] = _ACTIVE
+                sense[k + i] = DAQP_ACTIVE
             elif i < n_in + fin_u.size:
-                sense[fin_u[i - n_in]] |= _ACTIVE
+                sense[fin_u[i - n_in]] |= DAQP_ACTIVE
             elif i < n_in + fin_u.size + fin_l.size:
                 j = fin_l[i - n_in - fin_u.size]
                 # a torque held at both of its limits: neither (the method chooses)
-                sense[j] = 0 if sense[j] & _ACTIVE else _ACTIVE | _LOWER
+                sense[j] = 0 if sense[j] & DAQP_ACTIVE else DAQP_ACTIVE | DAQP_LOWER
     t0 = time.perf_counter()
     try:
         if feasibility:

@@ -574,9 +574,9 @@ class ContactQP(QPController, kind="contacts"):
         z, duals, status, name, iters, elapsed, message, raw = out
         if status != _st.SOLVED:
             return None, status, name, iters, elapsed, False, message, raw
+        backend = "ProxSuite" if self._qpsolvers is None else self.solver
         if z is None or not np.isfinite(z).all():
             self.reset()
-            backend = "ProxSuite" if self._qpsolvers is None else self.solver
             return (
                 None,
                 _st.SOLVER_ERROR,
@@ -596,7 +596,6 @@ class ContactQP(QPController, kind="contacts"):
                 self._work = (row_key(mats), better[1])
         if not polished:
             worst = mats.violation(tau)
-            backend = "ProxSuite" if self._qpsolvers is None else self.solver
             message = (
                 f"{backend}'s answer (not polished: no verified active set); largest "
                 f"constraint violation {worst:.3g} N"

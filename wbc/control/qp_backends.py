@@ -1,4 +1,6 @@
-"""The QP backends of the QP controllers: ProxSuite (the default, native) and every ``qpsolvers`` solver.
+"""The QP backends of the QP controllers: ProxSuite (the default, native), DAQP (called directly by
+the bounded paths, :mod:`wbc.control.qp_daqp` and :mod:`wbc.control.contact_daqp`) and every
+``qpsolvers`` solver.
 
 Imports that say which ``pip install`` a missing backend needs, the default settings (tolerances
 on the Jacobi-scaled problem), and the mapping of each backend's own status to the project's
@@ -14,7 +16,14 @@ import numpy as np
 from wbc.control import solution as _st
 from wbc.exceptions import InvalidInputError, SolverError
 
-__all__ = ["NATIVE_SOLVER", "PIP_PACKAGES", "proxsuite_status"]
+__all__ = [
+    "DAQP_FLAG_NAMES",
+    "NATIVE_SOLVER",
+    "PIP_PACKAGES",
+    "daqp_available",
+    "import_daqp",
+    "proxsuite_status",
+]
 
 NATIVE_SOLVER = "proxsuite"
 """The default backend: a persistent ProxSuite dense QP (init once, update + warm start)."""
@@ -56,6 +65,52 @@ only has to find the active set. ``max_iter_in`` caps the inner iterations of ea
 (ProxSuite's default, 1500, let a degenerate problem run 750 000 iterations, seconds)."""
 
 BIG = 1e20  # stands for an infinite bound for backends that want finite numbers
+
+DAQP_ITER_LIMIT = 1000
+"""Most DAQP iterations per solve (each one constraint entering or leaving the working set)."""
+
+DAQP_SOLVED = 1
+"""DAQP's exit flag of an optimum."""
+DAQP_INFEASIBLE = -1
+"""DAQP's exit flag of infeasible constraints."""
+
+DAQP_FLAG_NAMES = {
+    1: "DAQP_SOLVED",
+    2: "DAQP_SOFT_OPTIMAL",
+    -1: "DAQP_INFEASIBLE",
+    -2: "DAQP_CYCLING",
+    -3: "DAQP_UNBOUNDED",
+    -4: "DAQP_ITERLIMIT",
+    -5: "DAQP_NONCONVEX",
+    -6: "DAQP_OVERDETERMINED_INITIAL",
+}
+"""DAQP's exit flags by name."""
+
+DAQP_ACTIVE, DAQP_LOWER = 1, 2  # DAQP's ``sense`` bits: the row is in the working set, at its lower bound
+DAQP_INF = 1e30  # DAQP's infinity: bounds beyond it are not constraints
+
+_DAQP: list = []  # [daqp] or [None] once the import was tried
+
+
+def import_daqp():
+    """The ``daqp`` module, or None when it cannot be imported (tried once per process)."""
+    if not _DAQP:
+        try:
+            import daqp
+        except ImportError:
+            daqp = None
+        _DAQP.append(daqp)
+    return _DAQP[0]
+
+
+def daqp_available() -> bool:
+    """True when DAQP can be imported (tried once per process)."""
+    return import_daqp() is not None
+
+
+def daqp_flag_name(flag: int) -> str:
+    """DAQP's name of an exit flag."""
+    return DAQP_FLAG_NAMES.get(flag, f"DAQP_EXITFLAG_{flag}")
 
 
 def _pip_hint(name: str) -> str:

@@ -25,48 +25,26 @@ import time
 import numpy as np
 
 from wbc.control import solution as _st
-from wbc.control.qp_backends import BackendResult
+from wbc.control.qp_backends import (
+    DAQP_ACTIVE,
+    DAQP_INF,
+    DAQP_ITER_LIMIT,
+    DAQP_LOWER,
+    DAQP_SOLVED,
+    BackendResult,
+    daqp_available,
+    daqp_flag_name,
+    import_daqp,
+)
 from wbc.control.qp_problem import ScaledQP
 
 __all__ = ["DAQP_SOLVED", "ITER_LIMIT", "available", "solve_box"]
 
-ITER_LIMIT = 1000
-"""Most DAQP iterations per solve (each one limit entering or leaving the working set)."""
+ITER_LIMIT = DAQP_ITER_LIMIT
+"""Most DAQP iterations per solve (:data:`wbc.control.qp_backends.DAQP_ITER_LIMIT`)."""
 
-DAQP_SOLVED = 1
-"""DAQP's exit flag of an optimum."""
-
-FLAG_NAMES = {
-    1: "DAQP_SOLVED",
-    2: "DAQP_SOFT_OPTIMAL",
-    -1: "DAQP_INFEASIBLE",
-    -2: "DAQP_CYCLING",
-    -3: "DAQP_UNBOUNDED",
-    -4: "DAQP_ITERLIMIT",
-    -5: "DAQP_NONCONVEX",
-    -6: "DAQP_OVERDETERMINED_INITIAL",
-}
-"""DAQP's exit flags by name."""
-
-_ACTIVE, _LOWER = 1, 2  # DAQP's ``sense`` bits: the limit is in the working set, at its lower bound
-_INF = 1e30  # DAQP's infinity: bounds beyond it are not constraints
-
-_module: list = []  # [daqp] or [None] once the import was tried
-
-
-def available() -> bool:
-    """True when DAQP can be imported (tried once per process)."""
-    return _daqp() is not None
-
-
-def _daqp():
-    if not _module:
-        try:
-            import daqp
-        except ImportError:
-            daqp = None
-        _module.append(daqp)
-    return _module[0]
+available = daqp_available
+_daqp = import_daqp
 
 
 def solve_box(sqp: ScaledQP, side: np.ndarray | None = None, H=None, g=None) -> BackendResult | None:
@@ -86,12 +64,12 @@ def solve_box(sqp: ScaledQP, side: np.ndarray | None = None, H=None, g=None) -> 
     H = sqp.H if H is None else H
     g = sqp.g if g is None else g
     k = g.size
-    upper = np.minimum(sqp.ub, _INF)
-    lower = np.maximum(sqp.lb, -_INF)
+    upper = np.minimum(sqp.ub, DAQP_INF)
+    lower = np.maximum(sqp.lb, -DAQP_INF)
     sense = np.zeros(k, dtype=np.int32)
     if side is not None:
-        sense[(side > 0) & (upper < _INF)] = _ACTIVE
-        sense[(side < 0) & (lower > -_INF)] = _ACTIVE | _LOWER
+        sense[(side > 0) & (upper < DAQP_INF)] = DAQP_ACTIVE
+        sense[(side < 0) & (lower > -DAQP_INF)] = DAQP_ACTIVE | DAQP_LOWER
     t0 = time.perf_counter()
     try:
         z, _, flag, info = daqp.solve(
@@ -101,7 +79,7 @@ def solve_box(sqp: ScaledQP, side: np.ndarray | None = None, H=None, g=None) -> 
         return None
     elapsed = time.perf_counter() - t0
     flag, iterations = int(flag), int(info.get("iterations", 0))
-    name = FLAG_NAMES.get(flag, f"DAQP_EXITFLAG_{flag}")
+    name = daqp_flag_name(flag)
     if flag != DAQP_SOLVED:
         status = _st.INFEASIBLE if flag == -1 else _st.MAX_ITER if flag == -4 else _st.SOLVER_ERROR
         return BackendResult(None, None, status, name, iterations, elapsed, None, f"DAQP returned {name}")

@@ -104,15 +104,31 @@ def _eqp(M: np.ndarray, r: np.ndarray, A_w: np.ndarray, b_w: np.ndarray) -> np.n
     return u_p + null @ _lstsq(M @ null, r - M @ u_p)
 
 
-def _multipliers(M, r, A_w, u) -> tuple[np.ndarray, np.ndarray]:
-    """(gradient Mᵀ (M u − r), μ of Aᵂᵀ μ = −gradient by least squares)."""
-    grad = M.T @ (M @ u - r)
-    return grad, (_lstsq(A_w.T, -grad) if A_w.shape[0] else np.zeros(0))
+def _multipliers(M, r, A_w, u) -> tuple[np.ndarray, np.ndarray, float]:
+    """(gradient Mᵀ (M u − r), μ of Aᵂᵀ μ = −gradient by least squares, the gradient's scale
+    max(‖Mᵀ r‖∞, ‖Mᵀ M u‖∞, 1))."""
+    mu = M.T @ (M @ u)
+    mr = M.T @ r
+    grad = mu - mr
+    scale = max(1.0, float(np.abs(mr).max(initial=0.0)), float(np.abs(mu).max(initial=0.0)))
+    return grad, (_lstsq(A_w.T, -grad) if A_w.shape[0] else np.zeros(0)), scale
 
 
-def _scales(M, r, u) -> float:
-    """The gradient's scale: max(‖Mᵀ r‖∞, ‖Mᵀ M u‖∞, 1)."""
-    return max(1.0, float(np.abs(M.T @ r).max(initial=0.0)), float(np.abs(M.T @ (M @ u)).max(initial=0.0)))
+def _release_negative(mult, idx, work: set, mscale: float) -> bool:
+    """Drop from ``work`` the working row with the most negative multiplier, if one is below
+    −:data:`MULTIPLIER_TOL` × ``mscale``; whether one was dropped."""
+    if not idx.size:
+        return False
+    worst = int(np.argmin(mult))
+    if mult[worst] < -MULTIPLIER_TOL * mscale:
+        work.discard(int(idx[worst]))
+        return True
+    return False
+
+
+def _row_scale(row_norm, b, u) -> np.ndarray:
+    """Each row's scale for its violation: max(‖aᵢ‖₁ ‖u‖∞, |βᵢ|, 1)."""
+    return np.maximum(np.maximum(row_norm * max(1.0, float(np.abs(u).max(initial=0.0))), np.abs(b)), 1.0)
 
 
 def _settle(M, r, rows, idx, u, mult, grad, mscale):
@@ -146,16 +162,11 @@ def refine_working_set(
         u = _eqp(M, r, A[idx], b[idx])
         if not np.isfinite(u).all():
             return None
-        grad, mult = _multipliers(M, r, A[idx], u)
-        mscale = _scales(M, r, u)
-        if idx.size:
-            worst = int(np.argmin(mult))
-            if mult[worst] < -MULTIPLIER_TOL * mscale:
-                work.discard(int(idx[worst]))
-                continue
+        grad, mult, mscale = _multipliers(M, r, A[idx], u)
+        if _release_negative(mult, idx, work, mscale):
+            continue
         if nr:
-            scale = np.maximum(np.maximum(row_norm * max(1.0, float(np.abs(u).max())), np.abs(b)), 1.0)
-            viol = (A @ u - b) / scale
+            viol = (A @ u - b) / _row_scale(row_norm, b, u)
             worst = int(np.argmax(viol))
             if viol[worst] > FEASIBILITY_TOL:
                 if worst in work:  # a held row violated: the solve lost accuracy
@@ -176,11 +187,7 @@ def primal_active_set(
     nr = b.size
     u = np.array(u0, dtype=float)
     row_norm = np.abs(A).sum(axis=1) if nr else np.zeros(0)
-
-    def row_scale(x):
-        return np.maximum(np.maximum(row_norm * max(1.0, float(np.abs(x).max(initial=0.0))), np.abs(b)), 1.0)
-
-    gap = (b - A @ u) / row_scale(u) if nr else np.zeros(0)
+    gap = (b - A @ u) / _row_scale(row_norm, b, u) if nr else np.zeros(0)
     if nr and gap.min() < -FEASIBILITY_TOL:
         return None
     work = set(np.flatnonzero(gap <= FEASIBILITY_TOL).tolist()) if nr else set()
@@ -190,13 +197,9 @@ def primal_active_set(
         if not np.isfinite(p).all():
             return None
         if float(np.abs(p).max(initial=0.0)) <= 1e-12 * max(1.0, float(np.abs(u).max(initial=0.0))):
-            grad, mult = _multipliers(M, r, A[idx], u)
-            mscale = _scales(M, r, u)
-            if idx.size:
-                worst = int(np.argmin(mult))
-                if mult[worst] < -MULTIPLIER_TOL * mscale:
-                    work.discard(int(idx[worst]))
-                    continue
+            grad, mult, mscale = _multipliers(M, r, A[idx], u)
+            if _release_negative(mult, idx, work, mscale):
+                continue
             out = _settle(M, r, rows, idx, u, mult, grad, mscale)
             return None if out is None else (out[0], out[1], work, rounds)
         alpha, block = 1.0, -1

@@ -252,7 +252,8 @@ class WholeBodyController:
         self.shortcut = bool(shortcut)
         self.settings = dict(settings)
         self._tau_prev: np.ndarray | None = None
-        self._work: dict[int, set[tuple[int, int]]] = {}  # per level: the binding rows of the last step
+        self._work: dict[int, set[tuple[int, int]]] = {}  # per level: the last step's working rows
+        self._bound: set[int] = set()  # levels where a row bound (positive multiplier) at the last step
 
     @property
     def tasks(self) -> list[WholeBodyTask]:
@@ -264,6 +265,7 @@ class WholeBodyController:
         step's binding rows (the active-set warm start)."""
         self._tau_prev = None
         self._work = {}
+        self._bound = set()
 
     # ------------------------------------------------------------------ the step
     @blas_single_threaded
@@ -324,7 +326,7 @@ class WholeBodyController:
     def _solve_levels(self, state, levels, cons, tau0, rows) -> WholeBodySolution:
         k = self.robot.num_actuated
         C, lo, hi, labels = _stack(cons, k)
-        if self.shortcut and not any(self._work.values()):  # (rows bound at the last step: skip)
+        if self.shortcut and not self._bound:  # (rows bound at the last step: skip)
             tau = self._ideal_candidate(state, tau0)
             if tau is not None and _feasible(C, lo, hi, tau):
                 return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, "ideal", 0)
@@ -332,6 +334,7 @@ class WholeBodyController:
             if _feasible(C, lo, hi, tau):
                 return self._result(state, levels, rows, tau, C, lo, hi, labels, SOLVED, "unconstrained", 0)
         try:
+            self._bound = set()  # (filled by the levels this step reaches)
             tau, (status, iters) = self._lexicographic(levels, k, (C, lo, hi), warm=True)
             if not _feasible(C, lo, hi, tau, 1e-7):  # never a "solved" answer outside the constraints
                 raise _LevelFailed(0, np.zeros(k), status, iters, "the answer violates the constraints")
@@ -526,6 +529,7 @@ class WholeBodyController:
             out = (retry[0], f"{out[1]}→proxsuite", out[2] + retry[2], retry[3], retry[4])
         if level is not None:
             self._work.pop(level, None)
+            self._bound.discard(level)
         if out[0] is not None and not _level_optimal(H, g, CZ, l, u, out[0], 1e-6):
             # no verified optimum of this level: the cascade stops here (the caller keeps the
             # optimum of the levels above, or for the first level the constraints' fallback)
@@ -542,8 +546,12 @@ class WholeBodyController:
     def _settled(self, got, rows: LevelRows, n_rows: int, level: int | None, status: str, iters: int):
         """_qp's answer from a settled active-set refinement (u, multipliers, working set, rounds)."""
         u, mult, work, rounds = got
-        if level is not None:  # the rows that bind (a positive multiplier): the next step's guess
-            self._work[level] = rows.keys(np.flatnonzero(mult > 0))
+        if level is not None:  # the next step's guess; the shortcut only where none of them binds
+            self._work[level] = rows.keys(work)
+            if (mult > 0).any():
+                self._bound.add(level)
+            else:
+                self._bound.discard(level)
         strong = np.zeros(n_rows, dtype=bool)
         strong[rows.source[mult > 0]] = True  # (refine_working_set zeroes the insignificant ones)
         return u, status, iters + rounds, "", strong
